@@ -31,7 +31,8 @@ def validation_messages(error: ValidationError, prefix: tuple = ()) -> list[str]
     for item in error.errors():
         location = prefix + tuple(p for p in item["loc"] if not (isinstance(p, str) and "[" in p and p != "[]"))
         # Union members show up as extra location parts such as "float" or "literal[...]": drop them.
-        location = tuple(p for p in location if p not in {"float", "int", "str"} and not str(p).startswith(("literal", "function")))
+        location = tuple(p for p in location
+                         if p not in {"float", "int", "str"} and not str(p).startswith(("literal", "function")))
         message = item["msg"].removeprefix("Value error, ").removeprefix("Assertion failed, ")
         head, sep, rest = message.partition(": ")
         if sep and head.replace("_", "").replace(".", "").replace("[", "").replace("]", "").isalnum() and " " not in head:
