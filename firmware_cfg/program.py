@@ -1,0 +1,352 @@
+"""Process program for solved bricks: inject, inflate, puncture, relax, cure (seed paper, Fig. 5b-g).
+
+G-code dialect (Marlin host conventions, documented in firmware_cfg/README.md):
+
+- ``T0`` polymer syringe, ``T1`` inflation syringe; ``M83`` relative E; ``G1 E<mm> F<mm/min>`` moves the plunger
+  of the selected syringe by E mm (positive dispenses, negative withdraws);
+- ``M42 P<pin> S255`` / ``S0`` switches a syringe's 3-way valve to the reservoir / to the outlet (refills);
+- ``M760 P<k> S<ms>`` fires the jetting nozzle at ring membrane k (index into the brick's membrane list);
+- ``M3 S<0-255>`` / ``M5`` UV source on / off; ``M106 S<0-255>`` / ``M107`` cooler on / off;
+- ``G4 S<s>`` dwell; ``M0 <message>`` operator step; ``M400`` wait for moves; ``G92 E0`` new syringe.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from .config import RigConfig
+from .errors import RigError
+from .settings import FirmwareSettings, PumpSettings, firmware_settings, fmt, settings_commands
+from .tank import TankMix, tank_mix
+
+FACE_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
+
+
+@dataclass(frozen=True)
+class BrickProcessInput:
+    """What a solved brick gives the rig (mm, mm³)."""
+
+    label: str
+    polymer_volume_mm3: float
+    inflation_volume_mm3: float
+    thickness_max_mm: float
+    cure_distance_mm: float  # UV source at the brick centre -> farthest inner-surface point
+    membranes: tuple[str, ...]  # ring membranes to puncture, e.g. ("+x#0", "-x#0", ...)
+    inflate: bool = True
+
+
+@dataclass(frozen=True)
+class Command:
+    """One G-code line of the program."""
+
+    code: str  # empty for a pure comment line
+    comment: str = ""
+    kind: str = "other"  # setup | dispense | refill | valve | tool | puncture | wait | uv | cool | operator | other
+    tool: int | None = None
+    steps: int = 0  # signed motor steps of a plunger move
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class DispensePlan:
+    """How one volume is dispensed by one pump."""
+
+    pump: str
+    tool: int
+    volume_mm3: float  # requested (from the solution)
+    steps: int  # whole motor steps
+    dispensed_mm3: float  # what the steps deliver
+    travel_mm: float
+    feed_mm_min: float
+    duration_s: float
+    refills: int
+    syringe_swaps: int
+
+
+@dataclass(frozen=True)
+class CurePlan:
+    """UV dose from the working curve (Jacobs: Cd = Dp ln(E / Ec))."""
+
+    thickness_max_mm: float
+    cure_depth_mm: float  # margin * thickness
+    dose_mj_cm2: float  # Ec exp(Cd / Dp)
+    cure_distance_mm: float
+    irradiance_far_mw_cm2: float  # I_ref (d_ref / d)² * power/255
+    exposure_s: float  # dose / irradiance
+    stages: int
+    stage_s: float
+    cool_pause_s: float
+    cooling: bool
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    """All numbers of one brick (one assembly step)."""
+
+    index: int
+    source: BrickProcessInput
+    polymer: DispensePlan
+    inflation: DispensePlan | None
+    puncture_order: tuple[tuple[int, str], ...]
+    relax_tau_s: float
+    relax_length_mm: float
+    relax_s: float
+    cure: CurePlan
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class ProcessProgram:
+    """The whole program: settings, tank mix, every step and the flat command list."""
+
+    rig: RigConfig
+    settings: FirmwareSettings
+    tank: TankMix | None
+    steps: tuple[StepPlan, ...]
+    commands: tuple[Command, ...] = field(repr=False)
+
+    @property
+    def duration_s(self) -> float:
+        return sum(c.duration_s for c in self.commands)
+
+    def dispensed_steps(self) -> dict[int, int]:
+        """Net forward steps per tool (what a rig that ran the program once has dispensed)."""
+        out = {0: 0, 1: 0}
+        for c in self.commands:
+            if c.kind == "dispense" and c.tool is not None:
+                out[c.tool] += c.steps
+        return out
+
+
+def _puncture_order(membranes: Sequence[str]) -> tuple[tuple[int, str], ...]:
+    """Opposite faces in turn (+x, -x, +y, -y, +z, -z), so the pressure is released symmetrically."""
+
+    def key(item: tuple[int, str]) -> tuple[int, int, str]:
+        index, label = item
+        face, _, ring = label.partition("#")
+        rank = FACE_ORDER.index(face) if face in FACE_ORDER else len(FACE_ORDER)
+        return (rank, int(ring) if ring.isdigit() else 0, f"{index:06d}")
+
+    return tuple(sorted(enumerate(membranes), key=key))
+
+
+class _Planner:
+    def __init__(self, rig: RigConfig, fw: FirmwareSettings) -> None:
+        self.rig = rig
+        self.fw = fw
+        self.commands: list[Command] = []
+        self.position = {0: 0, 1: 0}  # plunger steps from "full"
+        self.tool: int | None = None
+
+    def add(self, code: str, comment: str = "", **kw) -> None:
+        self.commands.append(Command(code, comment, **kw))
+
+    def select(self, pump: PumpSettings) -> None:
+        if self.tool != pump.tool:
+            self.add(f"T{pump.tool}", f"select {pump.label} syringe", kind="tool", tool=pump.tool)
+            self.tool = pump.tool
+
+    def move(self, pump: PumpSettings, steps: int, kind: str, comment: str) -> None:
+        mm = pump.mm_for_steps(steps)
+        duration = abs(mm) / pump.feed_mm_min * 60.0
+        self.add(
+            f"G1 E{fmt(mm, 5)} F{fmt(pump.feed_mm_min, 2)}",
+            comment,
+            kind=kind,
+            tool=pump.tool,
+            steps=steps,
+            duration_s=duration,
+        )
+        self.position[pump.tool] += steps
+
+    def dispense(self, pump: PumpSettings, volume_mm3: float, what: str) -> DispensePlan:
+        steps_total = pump.steps_for_volume(volume_mm3)
+        capacity_steps = int(math.floor(pump.stroke_mm * pump.steps_per_mm + 1e-9))
+        if steps_total <= 0:
+            raise RigError(f"{pump.field}: {what} volume {volume_mm3:.3f} mm³ is less than one motor step")
+        refills = swaps = 0
+        if not pump.allow_refill and steps_total > capacity_steps:
+            raise RigError(
+                f"{pump.field}: {what} volume {fmt(volume_mm3 / 1000.0, 1)} ml exceeds the syringe capacity "
+                f"{fmt(pump.capacity_mm3 / 1000.0, 1)} ml and refills are disabled "
+                f"({pump.field}.allow_refill = false)"
+            )
+        self.select(pump)
+        if not pump.allow_refill and self.position[pump.tool] + steps_total > capacity_steps:
+            self.add(
+                f"M0 Replace the T{pump.tool} {pump.label} syringe with a full one",
+                "operator: syringe swap (refills disabled)",
+                kind="operator",
+            )
+            self.add("G92 E0", f"new full {pump.label} syringe: plunger at 0", kind="setup", tool=pump.tool)
+            self.position[pump.tool] = 0
+            swaps += 1
+        remaining = steps_total
+        part = 0
+        while remaining > 0:
+            available = capacity_steps - self.position[pump.tool]
+            if available <= 0:
+                pos_steps = self.position[pump.tool]
+                self.add(f"M42 P{pump.refill_valve_pin} S255", f"{pump.label} valve -> reservoir", kind="valve")
+                self.move(pump, -pos_steps, "refill", f"refill {pump.label}: withdraw to full")
+                self.add(f"M42 P{pump.refill_valve_pin} S0", f"{pump.label} valve -> outlet", kind="valve")
+                refills += 1
+                continue
+            chunk = min(available, remaining)
+            part += 1
+            vol = pump.volume_for_steps(chunk)
+            self.move(pump, chunk, "dispense", f"{what}: {fmt(vol / 1000.0, 4)} ml ({chunk} steps)")
+            remaining -= chunk
+        travel = pump.mm_for_steps(steps_total)
+        return DispensePlan(
+            pump=pump.label,
+            tool=pump.tool,
+            volume_mm3=volume_mm3,
+            steps=steps_total,
+            dispensed_mm3=pump.volume_for_steps(steps_total),
+            travel_mm=travel,
+            feed_mm_min=pump.feed_mm_min,
+            duration_s=travel / pump.feed_mm_min * 60.0,
+            refills=refills,
+            syringe_swaps=swaps,
+        )
+
+    def wait(self, seconds: float, comment: str) -> None:
+        if seconds > 0:
+            self.add(f"G4 S{fmt(seconds, 2)}", comment, kind="wait", duration_s=round(seconds, 2))
+
+
+def _cure_plan(rig: RigConfig, brick: BrickProcessInput) -> CurePlan:
+    uv, poly = rig.uv, rig.polymer
+    depth = uv.cure_margin * brick.thickness_max_mm
+    dose = poly.ec_mj_cm2 * math.exp(depth / poly.dp_mm)
+    irradiance = uv.irradiance_mw_cm2 * (uv.reference_distance_mm / brick.cure_distance_mm) ** 2 * uv.power_s / 255.0
+    exposure = dose / irradiance
+    stages = max(1, math.ceil(exposure / uv.max_stage_s - 1e-9))
+    stage = exposure / stages
+    cooling = rig.cooling_active
+    duration = exposure + (stages - 1) * uv.cool_pause_s + (rig.cooling.precool_s if cooling else 0.0)
+    return CurePlan(
+        thickness_max_mm=brick.thickness_max_mm,
+        cure_depth_mm=depth,
+        dose_mj_cm2=dose,
+        cure_distance_mm=brick.cure_distance_mm,
+        irradiance_far_mw_cm2=irradiance,
+        exposure_s=exposure,
+        stages=stages,
+        stage_s=stage,
+        cool_pause_s=uv.cool_pause_s,
+        cooling=cooling,
+        duration_s=duration,
+    )
+
+
+def _check_input(brick: BrickProcessInput, index: int) -> None:
+    where = f"step {index} ({brick.label})"
+    checks = (
+        ("polymer_volume_mm3", brick.polymer_volume_mm3, False),
+        ("inflation_volume_mm3", brick.inflation_volume_mm3, True),
+        ("thickness_max_mm", brick.thickness_max_mm, False),
+        ("cure_distance_mm", brick.cure_distance_mm, False),
+    )
+    for name, value, zero_ok in checks:
+        if not math.isfinite(value) or value < 0 or (value == 0 and not zero_ok):
+            raise RigError(f"{where}: {name} = {value!r} must be {'>= 0' if zero_ok else '> 0'} and finite")
+    if brick.inflate and brick.inflation_volume_mm3 <= 0:
+        raise RigError(f"{where}: inflation_volume_mm3 must be > 0 when inflate is true")
+
+
+def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessProgram:
+    """Plan the process for one brick or for each assembly step in order; RigError on bad input."""
+    if not steps:
+        raise RigError("no brick to plan: the program needs at least one step")
+    fw = firmware_settings(rig)
+    mix = (
+        tank_mix(rig.polymer.density_kg_m3, rig.tank.temperature_c, rig.tank.volume_l)
+        if rig.tank.enabled
+        else None
+    )
+    pl = _Planner(rig, fw)
+    pl.add("", f"LiquiFab process program for '{rig.name}' (preset {rig.preset}), {len(steps)} step(s)")
+    pl.add("", "start with both syringes full and primed (plunger position 0)")
+    for p in fw.pumps:
+        pl.add(
+            "",
+            f"liquifab:pump T{p.tool} label={p.label} steps_per_mm={fmt(p.steps_per_mm)} area_mm2={fmt(p.area_mm2)}",
+        )
+    for code, comment in settings_commands(fw):
+        pl.add(code, comment, kind="setup")
+    plans: list[StepPlan] = []
+    for index, brick in enumerate(steps, start=1):
+        _check_input(brick, index)
+        start = len(pl.commands)
+        pl.add("", f"==== step {index}: {brick.label} ====")
+        pl.add("", f"liquifab:step {index} {brick.label}")
+        pl.add("M400", "wait for the rig to be idle", kind="other")
+        pl.add("", "inject polymer through the ring inlet (Fig. 5b)")
+        poly = pl.dispense(fw.polymer, brick.polymer_volume_mm3, "polymer")
+        pl.wait(rig.process.inject_settle_s, "let the blob settle")
+        infl = None
+        if brick.inflate:
+            pl.add("", f"inflate with {rig.inflation.medium} to the solved cavity volume (Fig. 5c-d)")
+            infl = pl.dispense(fw.inflation, brick.inflation_volume_mm3, "inflation")
+            pl.wait(rig.process.inflate_settle_s, "let the body contact every ring")
+        order = _puncture_order(brick.membranes)
+        if order:
+            pl.add("", "puncture the membranes inside the rings (Fig. 5e)")
+        for k, label in order:
+            pl.add(f"M760 P{k} S{rig.puncture.pulse_ms}", f"puncture membrane {label}", kind="puncture",
+                   duration_s=rig.puncture.pulse_ms / 1000.0)
+            pl.wait(rig.puncture.settle_s, "settle after puncture")
+        length = 2.0 * brick.cure_distance_mm
+        tau = rig.polymer.viscosity_pa_s * (length / 1000.0) / rig.polymer.interfacial_tension_n_m
+        relax = round(max(rig.process.relax_min_s, rig.process.relax_factor * tau), 2)
+        pl.wait(relax, "relax to the constant-mean-curvature shape (Fig. 5f)")
+        cure = _cure_plan(rig, brick)
+        pl.add("M0 Remove the illumination-port plug and insert the UV source", "operator step (Fig. 5g)",
+               kind="operator")
+        if cure.cooling:
+            pl.add(f"M106 S{rig.cooling.power_s}", "cooler on: the medium cannot convect", kind="cool")
+            pl.wait(rig.cooling.precool_s, "precool")
+        for s in range(cure.stages):
+            pl.add(f"M3 S{rig.uv.power_s}", f"UV on, stage {s + 1}/{cure.stages}", kind="uv")
+            pl.wait(round(cure.stage_s, 2), f"exposure {fmt(cure.stage_s, 2)} s")
+            pl.add("M5", "UV off", kind="uv")
+            if s + 1 < cure.stages:
+                pl.wait(cure.cool_pause_s, "dark pause: limit the exotherm")
+        if cure.cooling:
+            pl.add("M107", "cooler off", kind="cool")
+        pl.add("M400", f"step {index} done", kind="other")
+        duration = sum(c.duration_s for c in pl.commands[start:])
+        plans.append(
+            StepPlan(
+                index=index,
+                source=brick,
+                polymer=poly,
+                inflation=infl,
+                puncture_order=order,
+                relax_tau_s=tau,
+                relax_length_mm=length,
+                relax_s=relax,
+                cure=cure,
+                duration_s=duration,
+            )
+        )
+    pl.add("", "end of program")
+    return ProcessProgram(rig=rig, settings=fw, tank=mix, steps=tuple(plans), commands=tuple(pl.commands))
+
+
+def program_gcode(program: ProcessProgram) -> str:
+    """``rig.gcode``: one command per line, comments after ``;``."""
+    lines = []
+    for c in program.commands:
+        if not c.code:
+            lines.append(f"; {c.comment}")
+        elif c.comment:
+            lines.append(f"{c.code} ; {c.comment}")
+        else:
+            lines.append(c.code)
+    return "\n".join(lines) + "\n"
