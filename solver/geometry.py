@@ -1,0 +1,148 @@
+"""Discrete area and volume of triangle meshes, with exact gradients and Hessians.
+
+Pure functions on ``(V, F)`` arrays in the libigl manner::
+
+    >>> import numpy as np
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> round(volume(V, F), 12)
+    0.166666666667
+
+Faces are oriented outward: the volume of a closed, outward mesh is positive. ``weights`` are per-face
+surface tensions (0 for wetted or virtual facets).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+
+def _cross_matrices(e: np.ndarray) -> np.ndarray:
+    """``[e]×`` for each row of ``e`` (m, 3) → (m, 3, 3)."""
+    m = np.zeros(e.shape[:-1] + (3, 3))
+    m[..., 0, 1], m[..., 0, 2] = -e[..., 2], e[..., 1]
+    m[..., 1, 0], m[..., 1, 2] = e[..., 2], -e[..., 0]
+    m[..., 2, 0], m[..., 2, 1] = -e[..., 1], e[..., 0]
+    return m
+
+
+def face_vectors(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area vectors ``(b - a) × (c - a)`` (twice the area times the unit normal), (m, 3)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return np.cross(b - a, c - a)
+
+
+def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area of every face, (m,)."""
+    return 0.5 * np.linalg.norm(face_vectors(V, F), axis=1)
+
+
+def area(V: np.ndarray, F: np.ndarray, weights: np.ndarray | None = None) -> float:
+    """Total (tension-weighted) area."""
+    areas = face_areas(V, F)
+    return float(areas.sum() if weights is None else areas @ weights)
+
+
+def volume(V: np.ndarray, F: np.ndarray) -> float:
+    """Signed enclosed volume ``Σ a·(b×c)/6`` of a closed oriented mesh."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
+def _scatter(F: np.ndarray, per_face: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros((n, 3))
+    for k in range(3):
+        np.add.at(out, F[:, k], per_face[:, k])
+    return out
+
+
+def area_gradient(V: np.ndarray, F: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """∂A/∂V (n, 3): for corner i, ``½ n̂ × e_i`` with ``e_i`` the opposite edge."""
+    x = V[F]  # (m, 3, 3)
+    normal = face_vectors(V, F)
+    length = np.linalg.norm(normal, axis=1)
+    unit = normal / np.where(length > 0, length, 1.0)[:, None]
+    if weights is not None:
+        unit = unit * weights[:, None]
+    edges = np.stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]], axis=1)
+    per_face = 0.5 * np.cross(unit[:, None, :], edges)
+    return _scatter(F, per_face, len(V))
+
+
+def volume_gradient(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """∂Vol/∂V (n, 3): for corner a of face (a, b, c), ``(b × c)/6``."""
+    x = V[F]
+    per_face = np.stack([np.cross(x[:, 1], x[:, 2]), np.cross(x[:, 2], x[:, 0]), np.cross(x[:, 0], x[:, 1])],
+                        axis=1) / 6.0
+    return _scatter(F, per_face, len(V))
+
+
+def _assemble(F: np.ndarray, blocks: np.ndarray, n: int) -> sp.csr_matrix:
+    """Sparse (3n, 3n) matrix from per-face 9×9 blocks laid out as (m, 3, 3, 3, 3) [i, j, row, col]."""
+    m = len(F)
+    dof = (3 * F[:, :, None] + np.arange(3)[None, None, :])  # (m, 3 corners, 3 coords)
+    rows = np.broadcast_to(dof[:, :, None, :, None], (m, 3, 3, 3, 3))
+    cols = np.broadcast_to(dof[:, None, :, None, :], (m, 3, 3, 3, 3))
+    return sp.csr_matrix((blocks.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n))
+
+
+def area_hessian(V: np.ndarray, F: np.ndarray, weights: np.ndarray | None = None) -> sp.csr_matrix:
+    """Exact Hessian of the (weighted) area, sparse (3n, 3n)."""
+    x = V[F]
+    normal = face_vectors(V, F)
+    length = np.linalg.norm(normal, axis=1)
+    safe = np.where(length > 0, length, 1.0)
+    unit = normal / safe[:, None]
+    edges = np.stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]], axis=1)
+    ex = _cross_matrices(edges)  # (m, 3, 3, 3)
+    projector = np.eye(3)[None] - unit[:, :, None] * unit[:, None, :]
+    # ½ [e_i]×ᵀ P [e_j]× / |n|
+    first = np.einsum("miba,mbc,mjcd->mijad", ex, projector, ex) / safe[:, None, None, None, None]
+    nx = _cross_matrices(unit)
+    second = np.zeros_like(first)
+    for i in range(3):
+        second[:, i, (i + 1) % 3] = -nx
+        second[:, i, (i + 2) % 3] = nx
+    blocks = 0.5 * (first + second)
+    if weights is not None:
+        blocks = blocks * weights[:, None, None, None, None]
+    return _assemble(F, blocks, len(V))
+
+
+def volume_hessian(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """Exact Hessian of the enclosed volume, sparse (3n, 3n)."""
+    x = V[F]
+    xx = _cross_matrices(x)  # (m, 3, 3, 3)
+    blocks = np.zeros((len(F), 3, 3, 3, 3))
+    for i in range(3):
+        blocks[:, i, (i + 1) % 3] = -xx[:, (i + 2) % 3] / 6.0
+        blocks[:, i, (i + 2) % 3] = xx[:, (i + 1) % 3] / 6.0
+    return _assemble(F, blocks, len(V))
+
+
+def vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Barycentric (one third of incident faces) area per vertex, (n,)."""
+    third = np.repeat(face_areas(V, F)[:, None] / 3.0, 3, axis=1)
+    out = np.zeros(len(V))
+    np.add.at(out, F.ravel(), third.ravel())
+    return out
+
+
+def edges_unique(F: np.ndarray) -> np.ndarray:
+    """Unique undirected edges (sorted vertex pairs), (e, 2)."""
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0)
+
+
+def triangle_quality(V: np.ndarray, F: np.ndarray) -> tuple[float, float]:
+    """(smallest angle in degrees, largest edge-length ratio within a face)."""
+    x = V[F]
+    lengths = np.stack([np.linalg.norm(x[:, (k + 1) % 3] - x[:, (k + 2) % 3], axis=1) for k in range(3)], axis=1)
+    a, b, c = lengths[:, 0], lengths[:, 1], lengths[:, 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.stack([(b * b + c * c - a * a) / (2 * b * c), (a * a + c * c - b * b) / (2 * a * c),
+                        (a * a + b * b - c * c) / (2 * a * b)], axis=1)
+    angles = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    ratio = lengths.max(axis=1) / np.maximum(lengths.min(axis=1), 1e-300)
+    return float(np.nanmin(angles)), float(ratio.max())

@@ -1,0 +1,38 @@
+"""Mesh connectivity helpers: edges with their faces, and which edges run along a pinning circle."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def edge_faces(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unique edges ``E (e, 2)`` (sorted pairs), the edge of each face corner ``FE (m, 3)`` (edge opposite
+    corner k is ``FE[:, k]``), and the number of faces on each edge ``count (e,)``."""
+    half = np.concatenate([F[:, [1, 2]], F[:, [2, 0]], F[:, [0, 1]]])
+    key = np.sort(half, axis=1)
+    E, inverse, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    FE = inverse.reshape(3, len(F)).T
+    return E, FE, count
+
+
+def circle_edges(faces: np.ndarray, face_labels: np.ndarray, vertex_circle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edges that run along a pinning circle, and the circle of each.
+
+    An edge lies along circle c when both ends are pinned on c and it bounds the surface there: it is a
+    boundary edge, or the labels of its two faces differ (free surface against a wetted or closure facet).
+    """
+    E, FE, count = edge_faces(faces)
+    same = (vertex_circle[E[:, 0]] >= 0) & (vertex_circle[E[:, 0]] == vertex_circle[E[:, 1]])
+    first_label = np.full(len(E), -1)
+    differs = np.zeros(len(E), bool)
+    for k in range(3):
+        labels = face_labels
+        edge = FE[:, k]
+        unset = first_label[edge] < 0
+        first_label[edge[unset]] = labels[unset]
+        differs[edge[~unset]] |= first_label[edge[~unset]] != labels[~unset]
+    # faces can share an edge in any order, so a second pass catches differences missed above
+    for k in range(3):
+        differs[FE[:, k]] |= first_label[FE[:, k]] != face_labels
+    along = same & ((count == 1) | differs)
+    return E[along], vertex_circle[E[along, 0]]
