@@ -26,7 +26,8 @@ from bricks.rotations import ROTATIONS, CubeRotation
 
 NamedVolume = Literal["closing", "uniform", "zero-pressure"]
 NAMED_VOLUMES: tuple[str, ...] = ("closing", "uniform", "zero-pressure")
-Length = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Length = Annotated[float, Field(gt=0, allow_inf_nan=False, strict=True)]
+Coordinate = Annotated[float, Field(allow_inf_nan=False, strict=True)]  # strict: no bools or numeric strings
 
 _FROZEN = ConfigDict(extra="forbid", frozen=True)
 
@@ -41,7 +42,7 @@ class Ring(BaseModel):
     model_config = _FROZEN
 
     face: Face = Field(description="Face the ring lies on: +x -x +y -y +z -z.")
-    center: tuple[Annotated[float, Field(allow_inf_nan=False)], Annotated[float, Field(allow_inf_nan=False)]] = Field(
+    center: tuple[Coordinate, Coordinate] = Field(
         default=(0.0, 0.0), description="Ring centre (u, v) in the face frame, mm.")
     r_in: Length | None = Field(default=None, description="Inner pinning radius, mm (shell model).")
     r_out: Length | None = Field(default=None, description="Outer pinning radius, mm (shell model).")
@@ -113,7 +114,7 @@ class BrickSpec(BaseModel):
     model: Literal["shell", "sheet"] = Field(default="shell", description="shell: thick body; sheet: zero thickness.")
     volume: float | NamedVolume | None = Field(
         default=None, description="Liquid volume, mm³, or closing | uniform | zero-pressure.")
-    edge_margin: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(
+    edge_margin: Annotated[float, Field(ge=0, allow_inf_nan=False, strict=True)] = Field(
         default=1.0, description="Least distance from a ring to a face edge or to another ring, mm.")
 
     @field_validator("volume", mode="before")

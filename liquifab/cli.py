@@ -1,0 +1,283 @@
+"""The ``liquifab`` command.
+
+    liquifab check FILE                  validate a project file and print a summary table
+    liquifab build FILE -o DIR           run every available stage into DIR, atomically
+    liquifab solve FILE -o DIR           one stage (plus the stages it requires); likewise fixator, plan, rig
+    liquifab rig send|simulate ...       talk to a rig (when the rig tools are installed)
+
+Exit codes: 0 success; 1 user error (one line ``error: ...`` on stderr, no traceback unless ``--debug``);
+2 usage error; 3 internal error (a bug: one line, ``--debug`` for the traceback); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import sys
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from liquifab import __version__
+
+EXIT_USER_ERROR = 1
+EXIT_INTERNAL_ERROR = 3
+EXIT_INTERRUPTED = 130
+
+_STATE: dict[str, Any] = {"debug": False}
+
+FileArgument = Annotated[Path, typer.Argument(help="Project file (TOML).", metavar="FILE", show_default=False)]
+OutOption = Annotated[Path, typer.Option("--output", "-o", help="Output folder (created; written atomically).",
+                                         show_default=False)]
+DebugOption = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
+OptionsOption = Annotated[list[str] | None, typer.Option(
+    "--option", "-O", help="Stage option KEY=VALUE (repeatable), passed to the stages as context.options.")]
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from bricks import SpecError
+    from liquifab.project import ProjectError
+    from liquifab.stages import StageError
+
+    return (ProjectError, StageError, SpecError, ValueError, OSError)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _describe(error: BaseException) -> str:
+    if isinstance(error, OSError) and error.strerror:
+        where = f"{error.filename}: " if error.filename else ""
+        return f"{where}{error.strerror}"
+    return str(error) or type(error).__name__
+
+
+def _fail(message: str) -> None:
+    typer.echo(_one_line(message), err=True)
+
+
+def guarded(debug: bool, action: Callable[[], Any]) -> Any:
+    """Run ``action`` turning errors into one-line messages and exit codes (see the module docstring)."""
+    debug = debug or _STATE["debug"]
+    try:
+        return action()
+    except typer.Exit:
+        raise
+    except KeyboardInterrupt:
+        _fail("interrupted; nothing written")
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    except _user_errors() as error:
+        if debug:
+            traceback.print_exc()
+        _fail(f"error: {_describe(error)}")
+        raise typer.Exit(EXIT_USER_ERROR) from None
+    except Exception as error:
+        if debug:
+            traceback.print_exc()
+        _fail(f"internal error: {type(error).__name__}: {error} (a bug in liquifab; rerun with --debug for the traceback)")
+        raise typer.Exit(EXIT_INTERNAL_ERROR) from None
+
+
+def _parse_options(items: list[str] | None) -> dict[str, str]:
+    options = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise typer.BadParameter(f"expected KEY=VALUE, got {item!r}", param_hint="--option")
+        options[key.strip()] = value.strip()
+    return options
+
+
+# ---------------------------------------------------------------------------------------------- check
+
+
+def _range(values: list[float]) -> str:
+    if not values:
+        return "—"
+    low, high = min(values), max(values)
+    return f"{low:g}" if low == high else f"{low:g}–{high:g}"
+
+
+def summary_table(project: Any) -> Table:
+    """The table ``liquifab check`` prints: one row per brick."""
+    from bricks import Face, mm3_to_ml
+
+    table = Table(title=f"{project.source}: {len(project.bricks)} brick(s)", title_justify="left")
+    for column in ("brick", "position", "model", "size mm", "volume", "rings +x -x +y -y +z -z", "r_in mm", "r_out mm"):
+        table.add_column(column, overflow="fold")
+    for placed in project.bricks:
+        spec = placed.spec
+        if isinstance(spec.volume, float):
+            volume = f"{spec.volume:g} mm³ = {mm3_to_ml(spec.volume):g} ml"
+        else:
+            volume = spec.volume or "free (H = 0)"
+        per_face = "  ".join(str(len(spec.rings_on(f))) for f in Face)
+        r_in = [r.r_in for r in spec.rings if r.r_in is not None] or [r.pinning_radius for r in spec.rings]
+        r_out = [r.r_out for r in spec.rings if r.r_out is not None] or [r.pinning_radius for r in spec.rings]
+        table.add_row(placed.name, ",".join(map(str, placed.position)), spec.model, f"{spec.size:g}", volume, per_face,
+                      _range(r_in), _range(r_out))
+    return table
+
+
+def _check(file: Path, all_errors: bool) -> None:
+    from liquifab.project import ProjectError, load_project
+
+    try:
+        project = load_project(file)
+    except ProjectError as error:
+        if all_errors and len(error.messages) > 1:
+            for message in error.messages[1:]:
+                _fail(f"error: {error.source}: {message}")
+        raise
+    console = Console()
+    console.print(summary_table(project))
+    distinct = len(project.distinct_specs())
+    tables = [name for name in ("solver", "printer", "rig", "assembly") if name in project.raw]
+    console.print(f"{distinct} distinct brick shape(s) up to rotation; tables: {', '.join(tables) or 'none'} "
+                  f"(defaults for the rest)", highlight=False)
+    console.print(f"[green]ok[/green]: {file} is valid", highlight=False)
+
+
+# ---------------------------------------------------------------------------------------------- build
+
+
+def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, options: dict[str, str]) -> int:
+    """Load the project, run the stages into a staging folder, commit it to ``out``; the exit code."""
+    from liquifab import stages as registry
+    from liquifab.output import render_summary_json, render_summary_md, staged_output, write_text_atomic
+    from liquifab.project import dumps_project, load_project
+
+    project = load_project(file)
+    available = registry.available_stages()
+    wanted = list(available) if only is None else only
+    selected = registry.resolve(wanted, available)
+    console = Console()
+    with staged_output(out) as staging:
+        context = registry.Context(project=project, out_dir=staging, console=console, debug=debug, options=options)
+        reports = []
+        for name in selected:
+            console.rule(f"[bold]{name}", style="dim")
+            reports += registry.run_stages(context, [name], available)
+        write_text_atomic(staging / "project.toml", dumps_project(project))
+        produced = sorted(str(p.relative_to(staging)) for p in staging.rglob("*") if p.is_file())
+        files = sorted({*produced, "summary.json", "summary.md"})
+        write_text_atomic(staging / "summary.json", render_summary_json(project, reports, files))
+        write_text_atomic(staging / "summary.md", render_summary_md(project, reports, files))
+    table = Table(title=f"wrote {len(files)} file(s) to {out}", title_justify="left")
+    table.add_column("stage")
+    table.add_column("status")
+    table.add_column("files", overflow="fold")
+    for name, report in reports:
+        table.add_row(name, "ok" if report.ok else f"[red]failed[/red]: {report.message}", ", ".join(report.files))
+    table.add_row("summary", "ok", "project.toml, summary.json, summary.md")
+    console.print(table)
+    failed = [(name, report) for name, report in reports if not report.ok]
+    if failed:
+        name, report = failed[0]
+        _fail(f"error: stage {name} failed: {report.message or 'no message'}; see {out / 'summary.md'}")
+        return EXIT_USER_ERROR
+    return 0
+
+
+def _split_only(only: str | None) -> list[str] | None:
+    from liquifab.stages import STAGE_ORDER
+
+    if only is None:
+        return None
+    names = [n.strip() for n in only.split(",") if n.strip()]
+    unknown = [n for n in names if n not in STAGE_ORDER]
+    if unknown or not names:
+        raise typer.BadParameter(f"unknown stage {', '.join(unknown) or '(none given)'} "
+                                 f"(stages: {', '.join(STAGE_ORDER)})", param_hint="--only")
+    return names
+
+
+def _stage_command(name: str) -> Callable[..., None]:
+    def command(file: FileArgument, output: OutOption, debug: DebugOption = False,
+                option: OptionsOption = None) -> None:
+        options = _parse_options(option)
+        code = guarded(debug, lambda: run_build(file, output, [name], debug or _STATE["debug"], options))
+        if code:
+            raise typer.Exit(code)
+
+    command.__name__ = f"stage_{name}"
+    return command
+
+
+# ---------------------------------------------------------------------------------------------- the app
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"liquifab {__version__}")
+        raise typer.Exit()
+
+
+def make_app() -> typer.Typer:
+    """Build the command tree (one command per stage module that exists, the rig tools if installed)."""
+    from liquifab import stages as registry
+
+    app = typer.Typer(name="liquifab", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                      rich_markup_mode=None, help="LiquiFab CAD: liquid bricks shaped by surface tension, their "
+                      "fixators, assembly plans and rig programs, from one project file (TOML).")
+
+    @app.callback()
+    def root(
+        debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors (all commands).")] = False,
+        version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                              help="Print the version and exit.")] = False,
+    ) -> None:
+        """LiquiFab CAD."""
+        _STATE["debug"] = debug
+
+    @app.command()
+    def check(file: FileArgument, debug: DebugOption = False,
+              all_errors: Annotated[bool, typer.Option("--all", help="List every problem, not only the first.")] = False,
+              ) -> None:
+        """Validate a project file and print a summary of its bricks."""
+        guarded(debug, lambda: _check(file, all_errors))
+
+    @app.command()
+    def build(file: FileArgument, output: OutOption, debug: DebugOption = False,
+              only: Annotated[str | None, typer.Option(
+                  "--only", help="Comma-separated stages to run (plus what they require); default: all.")] = None,
+              option: OptionsOption = None) -> None:
+        """Run every available stage into one output folder, atomically (a failed run writes nothing)."""
+        names = _split_only(only)
+        options = _parse_options(option)
+        code = guarded(debug, lambda: run_build(file, output, names, debug or _STATE["debug"], options))
+        if code:
+            raise typer.Exit(code)
+
+    rig_app = None
+    if importlib.util.find_spec("liquifab.rig_cli") is not None:
+        rig_app = getattr(importlib.import_module("liquifab.rig_cli"), "app", None)
+    for name in registry.existing_stage_names():
+        help_text = registry.STAGE_HELP.get(name, f"Run the {name} stage.") + " Runs the stages it requires too."
+        if name == "rig" and rig_app is not None:
+            taken = {c.name or (c.callback.__name__ if c.callback else "") for c in rig_app.registered_commands}
+            if "program" not in taken:
+                rig_app.command("program", help=help_text)(_stage_command(name))
+            continue
+        app.command(name, help=help_text)(_stage_command(name))
+    if rig_app is not None:
+        app.add_typer(rig_app, name="rig", help="Rig tools: send a program to a rig, simulate a rig, write programs.")
+    return app
+
+
+app = make_app()
+
+
+def main() -> None:
+    """Console entry point (``liquifab``)."""
+    try:
+        app(prog_name="liquifab")
+    except KeyboardInterrupt:
+        _fail("interrupted; nothing written")
+        sys.exit(EXIT_INTERRUPTED)

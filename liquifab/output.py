@@ -1,0 +1,225 @@
+"""Writing outputs atomically: single files (tmp + fsync + rename) and whole output folders (staging).
+
+    >>> import tempfile
+    >>> root = Path(tempfile.mkdtemp())
+    >>> with staged_output(root / "out") as staging:
+    ...     _ = (staging / "a.txt").write_text("hello")
+    >>> sorted(p.name for p in (root / "out").iterdir())
+    ['a.txt']
+
+A failed run (any exception, Ctrl-C included) removes the staging folder and leaves the output folder
+exactly as it was. On success every produced file replaces its namesake in the output folder with
+``os.replace`` (so each file is atomic); other files already in the folder are kept.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+__all__ = ["render_summary_json", "render_summary_md", "staged_output", "write_bytes_atomic", "write_text_atomic"]
+
+
+def _file_mode() -> int:
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+_FILE_MODE = _file_mode()  # what open() would give a new file (mkstemp makes 0600)
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` so that readers see the old file or the whole new one, never a part."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            os.fchmod(handle.fileno(), _FILE_MODE)
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def write_text_atomic(path: str | Path, text: str, encoding: str = "utf-8") -> Path:
+    """:func:`write_bytes_atomic` for text (UTF-8, newlines as given)."""
+    return write_bytes_atomic(path, text.encode(encoding))
+
+
+def staging_dir_for(directory: Path) -> Path:
+    """The temporary sibling a run into ``directory`` works in: ``DIR.partial-<pid>``."""
+    return directory.parent / f"{directory.name}.partial-{os.getpid()}"
+
+
+@contextmanager
+def staged_output(directory: str | Path) -> Iterator[Path]:
+    """Yield an empty staging folder; on success move its files into ``directory``, on failure delete it."""
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise NotADirectoryError(20, "output path exists and is not a folder", str(directory))
+    if not directory.name or directory.name in (".", ".."):
+        directory = directory.resolve()
+    created = _missing_parents(directory.parent)
+    staging = staging_dir_for(directory)
+    try:
+        if staging.exists():
+            shutil.rmtree(staging)
+        staging.mkdir(parents=True)
+    except BaseException:
+        _remove_created(created)
+        raise
+    try:
+        yield staging
+        _commit(staging, directory)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        _remove_created(created)
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    missing = []
+    while not path.exists():
+        missing.append(path)
+        if path.parent == path:
+            break
+        path = path.parent
+    return missing
+
+
+def _remove_created(created: list[Path]) -> None:
+    for path in created:  # deepest first
+        try:
+            path.rmdir()
+        except OSError:
+            break
+
+
+def _commit(staging: Path, directory: Path) -> None:
+    files = sorted(p for p in staging.rglob("*") if p.is_file() or p.is_symlink())
+    for path in files:  # make the content durable before any name changes
+        if path.is_file() and not path.is_symlink():
+            with open(path, "rb") as handle:
+                os.fsync(handle.fileno())
+    for path in files:
+        target = directory / path.relative_to(staging)
+        if target.is_dir() and not target.is_symlink():
+            raise IsADirectoryError(21, "a folder is in the way of an output file", str(target))
+    directory.mkdir(parents=True, exist_ok=True)
+    for path in files:
+        target = directory / path.relative_to(staging)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(path, target)
+
+
+# ---------------------------------------------------------------------------------------------- summary
+
+
+def _plain(value: Any) -> Any:
+    """JSON-safe copy: numpy scalars to numbers, tuples to lists, non-finite floats to None."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return float(value) if math.isfinite(value) else None
+    if hasattr(value, "item"):  # numpy scalar
+        return _plain(value.item())
+    if hasattr(value, "tolist"):
+        return _plain(value.tolist())
+    return str(value)
+
+
+def summary_data(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = ()) -> dict:
+    """The content of ``summary.json``: project, bricks, and each stage with its files and numbers."""
+    from liquifab import __version__
+
+    bricks = []
+    classes: dict[Any, int] = {}
+    for placed in project.bricks:
+        spec = placed.spec
+        canonical = spec.canonical()[0]
+        klass = classes.setdefault(canonical, len(classes))
+        bricks.append({
+            "name": placed.name, "position": list(placed.position), "model": spec.model, "size_mm": spec.size,
+            "volume": spec.volume, "rings": len(spec.rings),
+            "rings_per_face": {f.value: len(spec.rings_on(f)) for f in spec.faces_with_rings},
+            "shape_class": klass,
+        })
+    stages = []
+    for name, report in reports:
+        stages.append({
+            "name": name, "ok": bool(report.ok), "message": report.message, "files": list(report.files),
+            "summary": _plain(dict(report.summary)),
+        })
+    return {
+        "liquifab_version": __version__,
+        "project": Path(project.source).name,
+        "bricks": _plain(bricks),
+        "distinct_bricks": len(classes),
+        "stages": stages,
+        "files": sorted(files),
+        "ok": all(s["ok"] for s in stages),
+    }
+
+
+def render_summary_json(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = ()) -> str:
+    """``summary.json``: deterministic (no timestamps, fixed order)."""
+    return json.dumps(summary_data(project, reports, files), indent=2, ensure_ascii=False) + "\n"
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if value is None:
+        return "—"
+    return str(value).replace("|", "\\|").replace("\n", " ")
+
+
+def render_summary_md(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = ()) -> str:
+    """``summary.md``: the same content as ``summary.json`` for people."""
+    data = summary_data(project, reports, files)
+    out = [f"# LiquiFab build of `{data['project']}`", "",
+           f"liquifab {data['liquifab_version']} — {len(data['bricks'])} brick(s), "
+           f"{data['distinct_bricks']} distinct up to rotation — {'all stages ok' if data['ok'] else 'FAILED'}", "",
+           "## Bricks", "", "| brick | position | model | size (mm) | volume | rings | rings per face | class |",
+           "|---|---|---|---|---|---|---|---|"]
+    for b in data["bricks"]:
+        volume = f"{b['volume']:g} mm³" if isinstance(b["volume"], float) else _cell(b["volume"])
+        per_face = " ".join(f"{face}:{n}" for face, n in b["rings_per_face"].items())
+        out.append(f"| {b['name']} | {tuple(b['position'])} | {b['model']} | {b['size_mm']:g} | {volume} | "
+                   f"{b['rings']} | {per_face} | {b['shape_class']} |")
+    out += ["", "## Stages", ""]
+    if not data["stages"]:
+        out += ["No computing stage is available in this version: the project was validated and normalized.", ""]
+    for stage in data["stages"]:
+        status = "ok" if stage["ok"] else "FAILED"
+        out += [f"### {stage['name']} — {status}", ""]
+        if stage["message"]:
+            out += [stage["message"], ""]
+        if stage["summary"]:
+            out += ["| quantity | value |", "|---|---|"]
+            out += [f"| {_cell(k)} | {_cell(v)} |" for k, v in stage["summary"].items()]
+            out.append("")
+        if stage["files"]:
+            out += ["Files: " + ", ".join(f"`{f}`" for f in stage["files"]), ""]
+    out += ["## Files", ""] + [f"- `{f}`" for f in data["files"]] + [""]
+    return "\n".join(out)

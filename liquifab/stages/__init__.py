@@ -1,0 +1,153 @@
+"""The stage registry: each computing step of a build is a :class:`Stage` in ``liquifab/stages/<name>.py``.
+
+A stage module defines ``STAGE = Stage(name=..., help=..., requires=(...), run=...)``. ``run(context)`` writes
+its files into ``context.out_dir`` (the staging folder of the run) and returns a :class:`StageReport` listing
+them (paths relative to ``out_dir``) with the key numbers for ``summary.md``. A user error (bad input, a
+target that cannot be met) raises :class:`StageError`: the run stops and nothing is written. A result that
+is complete but failed (e.g. a solve that did not converge) returns ``ok=False`` with a ``message``: its files
+are still written and marked failed in the summary, stages that require it are skipped, and the command
+exits with 1.
+
+Stages share ``context.cache`` (e.g. solutions keyed by canonical spec) and can read the reports of the
+stages before them in ``context.reports``. Modules are imported only when needed; a module that does not
+exist yet is skipped, an error inside an existing module is not hidden.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "STAGE_HELP", "STAGE_ORDER", "Context", "Stage", "StageError", "StageReport", "available_stages",
+    "existing_stage_names", "load_stage", "resolve", "run_stages",
+]
+
+STAGE_ORDER: tuple[str, ...] = ("solve", "fixator", "plan", "rig")
+"""Every stage name this version knows, in build order."""
+
+STAGE_HELP: dict[str, str] = {
+    "solve": "Solve the liquid body of every distinct brick (surfaces, volumes, wall thickness).",
+    "fixator": "Design the fixator hardware for every brick (STEP, STL/3MF, bill of materials).",
+    "plan": "Plan the assembly order of the bricks and check shared faces.",
+    "rig": "Write the rig firmware settings and process programs.",
+}
+"""One-line help of each stage, shown without importing the stage module (keeps ``--help`` fast)."""
+
+
+class StageError(ValueError):
+    """A user error found by a stage; the CLI prints ``error: <message>`` and exits with 1."""
+
+
+@dataclass(frozen=True)
+class StageReport:
+    """What a stage produced: files (relative to the output folder), key numbers, and whether it succeeded."""
+
+    files: tuple[str, ...] = ()
+    summary: dict[str, object] = field(default_factory=dict)
+    ok: bool = True
+    message: str = ""
+
+
+@dataclass
+class Context:
+    """Everything a stage gets. ``out_dir`` is the staging folder: write there, nowhere else."""
+
+    project: Any
+    out_dir: Path
+    console: Any
+    cache: dict = field(default_factory=dict)
+    debug: bool = False
+    options: dict = field(default_factory=dict)
+    reports: dict[str, StageReport] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A computing step of a build."""
+
+    name: str
+    help: str
+    requires: tuple[str, ...]
+    run: Callable[[Context], StageReport]
+
+
+def _module_name(name: str) -> str:
+    return f"{__name__}.{name}"
+
+
+def existing_stage_names() -> tuple[str, ...]:
+    """Stages whose module exists in this installation, in build order (found without importing them)."""
+    return tuple(name for name in STAGE_ORDER if importlib.util.find_spec(_module_name(name)) is not None)
+
+
+def load_stage(name: str) -> Stage | None:
+    """Import ``liquifab.stages.<name>`` and return its ``STAGE``; None if the module does not exist."""
+    module_name = _module_name(name)
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        if error.name == module_name:
+            return None
+        raise
+    stage = getattr(module, "STAGE", None)
+    if not isinstance(stage, Stage) or stage.name != name:
+        raise TypeError(f"{module_name}.STAGE must be a Stage named {name!r}")
+    return stage
+
+
+def available_stages() -> dict[str, Stage]:
+    """Every stage that exists, by name, in build order."""
+    stages = {}
+    for name in existing_stage_names():
+        stage = load_stage(name)
+        if stage is not None:
+            stages[name] = stage
+    return stages
+
+
+def resolve(wanted: Iterable[str], stages: dict[str, Stage]) -> list[str]:
+    """``wanted`` plus everything they require, in the registry's order. StageError if one is missing."""
+    needed: set[str] = set()
+
+    def visit(name: str, chain: tuple[str, ...]) -> None:
+        if name in chain:
+            raise StageError(f"stage {name}: requires itself through {' → '.join((*chain, name))}")
+        if name not in stages:
+            why = f"needed by {chain[-1]}; " if chain else ""
+            raise StageError(f"stage {name} is not available in this version ({why}available: "
+                             f"{', '.join(stages) or 'none'})")
+        if name in needed:
+            return
+        for required in stages[name].requires:
+            visit(required, (*chain, name))
+        needed.add(name)
+
+    for name in wanted:
+        visit(name, ())
+    order = list(stages)
+    return sorted(needed, key=order.index)
+
+
+def run_stages(context: Context, names: Iterable[str], stages: dict[str, Stage]) -> list[tuple[str, StageReport]]:
+    """Run ``names`` (already resolved, in order). A stage whose requirement failed is skipped (ok=False)."""
+    done: list[tuple[str, StageReport]] = []
+    for name in names:
+        stage = stages[name]
+        failed = [r for r in stage.requires if r in context.reports and not context.reports[r].ok]
+        if failed:
+            report = StageReport(ok=False, message=f"skipped: {', '.join(failed)} failed")
+        else:
+            report = stage.run(context)
+            if not isinstance(report, StageReport):
+                raise TypeError(f"stage {name} returned {type(report).__name__}, not a StageReport")
+            missing = [f for f in report.files if not (context.out_dir / f).is_file()]
+            if missing:
+                raise RuntimeError(f"stage {name} reported files it did not write: {', '.join(missing)}")
+        context.reports[name] = report
+        done.append((name, report))
+    return done
