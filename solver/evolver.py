@@ -1,0 +1,462 @@
+"""Surface Evolver bridge: the same :class:`~solver.problem.Problem`, solved by an independent program.
+
+`Surface Evolver <https://kenbrakke.com/evolver/evolver.html>`_ (K. Brakke) is an optional dependency
+(Debian/Ubuntu: ``apt install evolver-nox``). This module writes a ``.fe`` datafile for a Problem, runs
+``evolver`` in batch mode with a refine/relax schedule and reads the final surface back::
+
+    >>> from solver.evolver import available, run_evolver        # doctest: +SKIP
+    >>> res = run_evolver(problem, refine_levels=2)               # doctest: +SKIP
+    >>> res.area, res.pressure, res.converged, res.seconds        # doctest: +SKIP
+    (13.9316..., 1.1685..., True, 1.9)
+
+Datafile mapping (``write_datafile``)
+-------------------------------------
+* circle ``c`` → ``boundary c+1 parameters 1`` with ``x1/x2/x3`` = ``center + r (cos p1 e1 + sin p1 e2)``,
+  the exact parametric circle in the circle's own frame;
+* vertex pinned on a circle → ``<vertex_angle> boundary c+1 fixed`` (Evolver computes its coordinates);
+* edge along a circle (as defined by :func:`solver.topology.circle_edges`) → ``boundary c+1 fixed``: refinement puts the
+  new vertex *on* the circle (Evolver extrapolates the parameter from the chord midpoint, which handles
+  the 2π wrap-around), and fixed, so pinned contact lines never become polygons;
+* plane ``k`` → ``constraint k+1`` with ``formula: n·x = n·p``; sliding vertices, and edges/facets whose
+  vertices all lie on that plane, carry it (a straight edge or flat facet between points of a plane lies
+  in it, so refined vertices stay exact);
+* OUTER/INNER facets: tension 1; WETTED/CLOSURE facets: ``tension 0`` and ``fixed`` with their vertices and
+  edges fixed — except a tension-0 facet whose three vertices lie on one sliding plane and are not all
+  fixed (a closure cap on a plane whose rim moves): that facet is ``tension 0`` on the plane's
+  constraint, *not* fixed, so its vertices follow the contact line while the cap still closes the volume
+  (a flat cap contributes ``(n·p)·(signed area)/3`` to the volume whatever its interior triangulation);
+* every facet keeps the Problem's orientation and gets an extra attribute ``flabel`` (the face label),
+  which Evolver copies to the facets it creates on refinement;
+* ``problem.volume`` not None → ``bodies: 1 <all facets, positive> volume V``; the body's ``pressure`` is the
+  volume Lagrange multiplier Δp (Evolver's sign convention equals ours: positive for a bulging drop).
+
+Limitation: a vertex that is fixed by a fixed (non-sliding) tension-0 facet is fixed even if the Problem
+lets it slide on a plane; a Problem that relies on that combination is not reproduced.
+
+Schedule (``run_evolver``): at each level ``iterations_per_level`` gradient steps ``g`` around vertex
+averaging ``V`` and equiangulation ``u``, then ``hessian_seek`` steps until the relative energy change is
+below ``energy_tolerance`` (or ``g`` steps if ``use_hessian=False``), then ``r``. The run stops early when the
+estimated discretisation error of the area, ``|A_k - A_(k-1)| / 3 / A_k`` (O(h²) convergence, h halved
+per level), is below ``area_tolerance``. Units are the Problem's (mm for bricks).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from solver.problem import Problem
+from solver.result import CLOSURE, INNER, OUTER, WETTED
+from solver.topology import edge_faces
+
+__all__ = ["EvolverNotFound", "EvolverFailed", "EvolverResult", "available", "write_datafile", "run_evolver",
+           "evolver_executable"]
+
+FREE_LABELS = (OUTER, INNER)
+ZERO_TENSION_LABELS = (WETTED, CLOSURE)
+
+
+class EvolverNotFound(RuntimeError):
+    """The ``evolver`` executable is not on PATH (nor given by ``$LIQUIFAB_EVOLVER``)."""
+
+
+class EvolverFailed(RuntimeError):
+    """Evolver crashed, timed out, or printed no parseable result. ``log`` holds the output tail."""
+
+    def __init__(self, message: str, log: str = ""):
+        super().__init__(message + ("\n--- evolver output (tail) ---\n" + log if log else ""))
+        self.log = log
+
+
+@dataclass(frozen=True)
+class EvolverResult:
+    """The final surface from Surface Evolver and how it got there.
+
+    ``area`` is the total free-surface area (sum over tension-1 facets = Evolver's total energy),
+    ``pressure`` the volume Lagrange multiplier Δp (None without a volume constraint; H = Δp / 2 with γ = 1),
+    ``levels`` one dict per refinement level (``level, facets, vertices, area, volume, pressure,
+    energy_change, steps, clock``), ``seconds`` the wall time of the evolver process (start-up, datafile
+    parsing and output included), ``clock`` Evolver's own elapsed-time counter at the end.
+    """
+
+    area: float
+    volume: float | None
+    pressure: float | None
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_labels: np.ndarray
+    seconds: float
+    levels: tuple[dict, ...]
+    converged: bool
+    reason: str
+    log: str
+    energy: float = math.nan
+    clock: float = math.nan
+    area_extrapolated: float | None = None
+    datafile: str | None = field(default=None, repr=False)
+
+    @property
+    def mean_curvature(self) -> float | None:
+        """H = Δp / 2 (γ = 1)."""
+        return None if self.pressure is None else self.pressure / 2.0
+
+
+def evolver_executable() -> str | None:
+    """Path of the evolver binary: ``$LIQUIFAB_EVOLVER`` if set, else ``evolver`` on PATH (None if absent)."""
+    env = os.environ.get("LIQUIFAB_EVOLVER")
+    if env:
+        return shutil.which(env) or (env if os.access(env, os.X_OK) else None)
+    return shutil.which("evolver")
+
+
+def available() -> bool:
+    """True when Surface Evolver can be run."""
+    return evolver_executable() is not None
+
+
+# ----------------------------------------------------------------------------------------------- datafile
+
+def _num(x: float) -> str:
+    return repr(float(x))
+
+
+def _circle_edges(F: np.ndarray, labels: np.ndarray, vertex_circle: np.ndarray, E, FE, count):
+    """Circle of every edge (-1 if none), by the definition of :func:`solver.topology.circle_edges`: both
+    ends pinned on the same circle, and a boundary edge or one whose two faces carry different labels.
+
+    Computed here with unbuffered ``minimum.at`` / ``maximum.at`` because ``circle_edges`` (as of 50fe982)
+    misses edges whose two faces meet it in the same corner slot (its ``differs[idx] |= ...`` is buffered,
+    so a repeated index keeps only the last value) — e.g. every rim edge of one of a bridge's two fans.
+    """
+    lo = np.full(len(E), np.iinfo(np.int64).max)
+    hi = np.full(len(E), np.iinfo(np.int64).min)
+    for k in range(3):
+        np.minimum.at(lo, FE[:, k], labels)
+        np.maximum.at(hi, FE[:, k], labels)
+    c0, c1 = vertex_circle[E[:, 0]], vertex_circle[E[:, 1]]
+    along = (c0 >= 0) & (c0 == c1) & ((count == 1) | (lo != hi))
+    return np.where(along, c0, -1)
+
+
+def _sliding_facets(problem: Problem) -> np.ndarray:
+    """Tension-0 facets that lie on one sliding plane and have a vertex free to move: constraint-bound caps."""
+    F = problem.faces
+    plane = problem.vertex_plane[F]
+    on_one = (plane[:, 0] >= 0) & (plane[:, 0] == plane[:, 1]) & (plane[:, 0] == plane[:, 2])
+    zero = np.isin(problem.face_labels, ZERO_TENSION_LABELS)
+    moving = ~problem.fixed[F].all(axis=1)
+    return zero & on_one & moving
+
+
+def _datafile_layout(problem: Problem):
+    """Per-vertex, per-edge and per-facet attributes of the datafile (kept apart so tests can inspect it)."""
+    F = np.asarray(problem.faces, int)
+    labels = np.asarray(problem.face_labels, int)
+    n = len(problem.vertices)
+    zero = np.isin(labels, ZERO_TENSION_LABELS)
+    sliding = _sliding_facets(problem)
+    fixed_facet = zero & ~sliding
+
+    vfixed = np.asarray(problem.fixed, bool).copy()
+    vfixed[F[fixed_facet].ravel()] = True
+    vcircle = np.asarray(problem.vertex_circle, int)
+    vfixed[vcircle >= 0] = True
+
+    E, FE, count = edge_faces(F)
+    ecircle = _circle_edges(F, labels, vcircle, E, FE, count)
+    efixed = np.zeros(len(E), bool)
+    for k in range(3):
+        efixed[FE[fixed_facet, k]] = True
+    efixed |= ecircle >= 0
+    efixed |= (count == 1) & vfixed[E].all(axis=1)
+    vplane = np.asarray(problem.vertex_plane, int)
+    eplane = np.where((vplane[E[:, 0]] >= 0) & (vplane[E[:, 0]] == vplane[E[:, 1]]) & (ecircle < 0), vplane[E[:, 0]], -1)
+    fplane = np.where((vplane[F[:, 0]] >= 0) & (vplane[F[:, 0]] == vplane[F[:, 1]]) & (vplane[F[:, 0]] == vplane[F[:, 2]]),
+                      vplane[F[:, 0]], -1)
+    assert len(vfixed) == n
+    return dict(E=E, FE=FE, vfixed=vfixed, vcircle=vcircle, vplane=vplane, ecircle=ecircle, efixed=efixed,
+                eplane=eplane, fplane=fplane, fixed_facet=fixed_facet, sliding=sliding)
+
+
+def _datafile_text(problem: Problem) -> str:
+    problem.check()
+    L = _datafile_layout(problem)
+    F = np.asarray(problem.faces, int)
+    labels = np.asarray(problem.face_labels, int)
+    V = np.asarray(problem.vertices, float)
+    out = io.StringIO()
+    w = out.write
+    w(f"// LiquiFab CAD: Surface Evolver datafile for problem {problem.name!r}\n")
+    w(f"// {len(V)} vertices, {len(F)} facets, {len(problem.circles)} circles, {len(problem.planes)} planes, "
+      f"volume {problem.volume!r}\n")
+    w("define facet attribute flabel integer\n")
+    for ci, c in enumerate(problem.circles):
+        w(f"boundary {ci + 1} parameters 1  // circle {ci}: centre + r (cos p1 e1 + sin p1 e2)\n")
+        for axis in range(3):
+            w(f"x{axis + 1}: {_num(c.center[axis])} + {_num(c.radius)} * ({_num(c.e1[axis])} * cos(p1) + "
+              f"{_num(c.e2[axis])} * sin(p1))\n")
+        w("\n")
+    for pi_, p in enumerate(problem.planes):
+        nrm = np.asarray(p.normal, float)
+        nrm = nrm / np.linalg.norm(nrm)
+        rhs = float(nrm @ np.asarray(p.point, float))
+        w(f"constraint {pi_ + 1}  // plane {pi_}\n")
+        w(f"formula: {_num(nrm[0])} * x + {_num(nrm[1])} * y + {_num(nrm[2])} * z = {_num(rhs)}\n\n")
+
+    w("vertices\n")
+    for i in range(len(V)):
+        c = L["vcircle"][i]
+        if c >= 0:
+            w(f"{i + 1} {_num(problem.vertex_angle[i])} boundary {c + 1} fixed\n")
+            continue
+        line = f"{i + 1} {_num(V[i, 0])} {_num(V[i, 1])} {_num(V[i, 2])}"
+        if L["vplane"][i] >= 0:
+            line += f" constraint {L['vplane'][i] + 1}"
+        if L["vfixed"][i]:
+            line += " fixed"
+        w(line + "\n")
+
+    w("\nedges\n")
+    for j, (a, b) in enumerate(L["E"].tolist()):
+        line = f"{j + 1} {a + 1} {b + 1}"
+        if L["ecircle"][j] >= 0:
+            line += f" boundary {L['ecircle'][j] + 1}"
+        elif L["eplane"][j] >= 0:
+            line += f" constraint {L['eplane'][j] + 1}"
+        if L["efixed"][j]:
+            line += " fixed"
+        w(line + "\n")
+
+    w("\nfaces\n")
+    E = L["E"]
+    for f in range(len(F)):
+        parts = []
+        for k in range(3):  # corner k -> edge (F[f,k], F[f,k+1]) is opposite corner k+2
+            a, b = F[f, k], F[f, (k + 1) % 3]
+            j = L["FE"][f, (k + 2) % 3]
+            parts.append(str(j + 1) if E[j, 0] == a else str(-(j + 1)))
+            assert {a, b} == set(E[j].tolist())
+        line = f"{f + 1} {' '.join(parts)}"
+        if labels[f] in ZERO_TENSION_LABELS:
+            line += " tension 0"
+        if L["fplane"][f] >= 0:
+            line += f" constraint {L['fplane'][f] + 1}"
+        if L["fixed_facet"][f]:
+            line += " fixed"
+        w(line + f" flabel {int(labels[f])}\n")
+
+    if problem.volume is not None:
+        w("\nbodies\n1")
+        for f in range(len(F)):
+            w(f" {f + 1}")
+            if (f + 1) % 20 == 0 and f + 1 < len(F):
+                w(" \\\n ")
+        w(f" volume {_num(problem.volume)}\n")
+    return out.getvalue()
+
+
+def write_datafile(problem: Problem, path_or_stream) -> None:
+    """Write the Surface Evolver ``.fe`` datafile of ``problem`` (see the module docstring for the mapping)."""
+    text = _datafile_text(problem)
+    if hasattr(path_or_stream, "write"):
+        path_or_stream.write(text)
+    else:
+        Path(path_or_stream).write_text(text)
+
+
+# ------------------------------------------------------------------------------------------------ script
+
+_MARK = "@@LQF"
+
+
+def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool, energy_tolerance: float,
+            max_hessian_steps: int, area_tolerance: float | None, has_body: bool, average: bool,
+            equiangulate: bool) -> str:
+    press = "body[1].pressure" if has_body else "0"
+    vol = "body[1].volume" if has_body else "0"
+    g_half = max(iterations_per_level // 2, 0)
+    g_rest = max(iterations_per_level - g_half, 0)
+    tidy = ("V; " if average else "") + ("u; " if equiangulate else "")
+    lines = [
+        "quiet on",
+        f"lqf_tol := {energy_tolerance!r}",
+        f"lqf_atol := {(area_tolerance if area_tolerance is not None else -1.0)!r}",
+        "lqf_done := 0",
+        "lqf_prev := 0",
+        "lqf_ok := 1",
+        "lqf_level := 0",
+        "lqf_steps := 0",
+        "lqf_change := 0",
+        "lqf_old := 0",
+        "lqf_relax := {",
+        "  lqf_steps := 0;",
+        f"  if {iterations_per_level} > 0 then {{ g {g_half}; {tidy} g {g_rest}; }};",
+        "  lqf_old := total_energy + 1e30;",
+        "  lqf_change := 1e30;",
+    ]
+    step = "hessian_seek" if use_hessian else "g 10"
+    if use_hessian or iterations_per_level > 0:
+        lines += [
+            f"  while lqf_steps < {max_hessian_steps} and lqf_change > lqf_tol * abs(total_energy) do {{",
+            "    lqf_old := total_energy;",
+            f"    {step};",
+            "    lqf_change := abs(lqf_old - total_energy);",
+            "    lqf_steps += 1;",
+            "  };",
+            "  if lqf_change > lqf_tol * abs(total_energy) then lqf_ok := 0;",
+        ]
+    else:
+        lines += ["  lqf_change := 0;"]
+    lines += [
+        "}",
+        "lqf_report := {",
+        f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g\\n", lqf_level, facet_count, vertex_count, '
+        f"total_energy, {vol}, {press}, lqf_change, lqf_steps, clock;",
+        "}",
+    ]
+    for level in range(refine_levels + 1):
+        body = [f"lqf_level := {level};", "lqf_relax;", "lqf_report;"]
+        if level > 0:
+            body += ["if lqf_atol > 0 then { if abs(total_energy - lqf_prev) / 3 < lqf_atol * abs(total_energy) "
+                     "then lqf_done := 1; };"]
+        body += ["lqf_prev := total_energy;"]
+        if level < refine_levels:
+            body += ["if lqf_done == 0 then r;"]
+        lines.append("if lqf_done == 0 then { " + " ".join(body) + " }")
+    lines += [
+        f'printf "{_MARK} FINAL %.17g %.17g %.17g %d %d %.6g\\n", total_energy, {vol}, {press}, lqf_ok, lqf_done, clock',
+        f'foreach vertex vv do printf "{_MARK} V %d %.17g %.17g %.17g\\n", vv.id, vv.x, vv.y, vv.z',
+        f'foreach facet ff do printf "{_MARK} F %d %d %d %d\\n", ff.vertex[1].id, ff.vertex[2].id, ff.vertex[3].id, ff.flabel',
+        f'printf "{_MARK} END\\n"',
+        "quit",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------ runner
+
+def _tail(text: str, n: int = 60) -> str:
+    return "\n".join(line for line in text.splitlines()[-n:] if not line.startswith(_MARK))
+
+
+def _parse(stdout: str):
+    levels, verts, faces, final = [], {}, [], None
+    for line in stdout.splitlines():
+        if not line.startswith(_MARK):
+            continue
+        tok = line.split()
+        kind = tok[1]
+        if kind == "LEVEL":
+            levels.append(dict(level=int(tok[2]), facets=int(tok[3]), vertices=int(tok[4]), area=float(tok[5]),
+                               volume=float(tok[6]), pressure=float(tok[7]), energy_change=float(tok[8]),
+                               steps=int(tok[9]), clock=float(tok[10])))
+        elif kind == "FINAL":
+            final = dict(energy=float(tok[2]), volume=float(tok[3]), pressure=float(tok[4]), ok=int(tok[5]),
+                         done=int(tok[6]), clock=float(tok[7]))
+        elif kind == "V":
+            verts[int(tok[2])] = (float(tok[3]), float(tok[4]), float(tok[5]))
+        elif kind == "F":
+            faces.append((int(tok[2]), int(tok[3]), int(tok[4]), int(tok[5])))
+    complete = stdout.rstrip().endswith(f"{_MARK} END") or f"{_MARK} END" in stdout
+    return levels, verts, faces, final, complete
+
+
+def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_level: int = 20, use_hessian: bool = True,
+                timeout_s: float = 600, workdir: str | os.PathLike | None = None, energy_tolerance: float = 1e-10,
+                max_hessian_steps: int = 30, area_tolerance: float | None = None, average: bool = True,
+                equiangulate: bool = True, processes: int = 1) -> EvolverResult:
+    """Solve ``problem`` with Surface Evolver and read the final surface back.
+
+    ``refine_levels`` is the maximal number of ``r`` refinements (each splits every facet in four);
+    ``area_tolerance`` (relative, optional) stops refining as soon as the estimated discretisation error
+    ``|A_k - A_(k-1)| / 3 / A_k`` falls below it. Per level: ``iterations_per_level`` ``g`` steps (with ``V``
+    / ``u`` in the middle when ``average`` / ``equiangulate``), then up to ``max_hessian_steps`` ``hessian_seek``
+    steps (``g 10`` blocks if ``use_hessian`` is False) until the energy changes by less than
+    ``energy_tolerance`` relative. ``converged`` is True only when every level met that tolerance and, if
+    ``area_tolerance`` was given, the area estimate met it too. ``workdir`` keeps the datafile, script and
+    log (a temporary directory otherwise). Raises :class:`EvolverNotFound` without the binary and
+    :class:`EvolverFailed` on a crash, a timeout or unparseable output.
+    """
+    exe = evolver_executable()
+    if exe is None:
+        raise EvolverNotFound("Surface Evolver ('evolver') is not on PATH; install evolver-nox or set $LIQUIFAB_EVOLVER")
+    text = _datafile_text(problem)
+    script = _script(refine_levels=refine_levels, iterations_per_level=iterations_per_level, use_hessian=use_hessian,
+                     energy_tolerance=energy_tolerance, max_hessian_steps=max_hessian_steps,
+                     area_tolerance=area_tolerance, has_body=problem.volume is not None, average=average,
+                     equiangulate=equiangulate)
+    tmp = None
+    if workdir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="liquifab-evolver-")
+        wd = Path(tmp.name)
+    else:
+        wd = Path(workdir)
+        wd.mkdir(parents=True, exist_ok=True)
+    try:
+        fe, cmd = wd / "problem.fe", wd / "schedule.cmd"
+        fe.write_text(text)
+        cmd.write_text(script)
+        argv = [exe, "-x"] + ([f"-p{int(processes)}"] if processes != 1 else []) + ["-f", str(cmd), str(fe)]
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run(argv, cwd=wd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+                                  timeout=timeout_s)
+        except subprocess.TimeoutExpired as exc:
+            out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+            raise EvolverFailed(f"evolver timed out after {timeout_s} s", _tail(out)) from None
+        seconds = time.perf_counter() - t0
+        stdout = proc.stdout + ("\n" + proc.stderr if proc.stderr else "")
+        (wd / "evolver.log").write_text(stdout)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    levels, verts, faces, final, complete = _parse(stdout)
+    if final is None or not complete:
+        raise EvolverFailed(f"evolver exited with code {proc.returncode} without a complete result", _tail(stdout))
+
+    ids = np.array(sorted(verts), int)
+    index = {vid: i for i, vid in enumerate(ids.tolist())}
+    vertices = np.array([verts[v] for v in ids.tolist()], float).reshape(-1, 3)
+    fa = np.array(faces, int).reshape(-1, 4)
+    F = np.vectorize(index.__getitem__, otypes=[int])(fa[:, :3]) if len(fa) else np.zeros((0, 3), int)
+    face_labels = fa[:, 3].copy()
+    a, b, c = vertices[F[:, 0]], vertices[F[:, 1]], vertices[F[:, 2]]
+    free = np.isin(face_labels, FREE_LABELS)
+    area = float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)[free].sum())
+    volume = float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0) if problem.volume is not None else None
+
+    reasons = []
+    if not final["ok"]:
+        bad = [lv["level"] for lv in levels if lv["energy_change"] > energy_tolerance * abs(lv["area"])]
+        reasons.append(f"energy change above {energy_tolerance:g} (relative) at level(s) {bad}")
+    extrap = None
+    if len(levels) >= 2:
+        a1, a0 = levels[-1]["area"], levels[-2]["area"]
+        extrap = a1 + (a1 - a0) / 3.0
+        if area_tolerance is not None and abs(a1 - a0) / 3.0 >= area_tolerance * abs(a1):
+            reasons.append(f"estimated area error {abs(a1 - a0) / 3 / abs(a1):.2e} >= area_tolerance "
+                           f"{area_tolerance:g} after {len(levels) - 1} refinements")
+    elif area_tolerance is not None:
+        reasons.append("area_tolerance needs at least one refinement to estimate the error")
+    if abs(area - final["energy"]) > 1e-8 * max(1.0, abs(area)):
+        reasons.append(f"read-back free area {area!r} differs from Evolver energy {final['energy']!r}")
+    if problem.volume is not None and abs(volume - problem.volume) > 1e-6 * abs(problem.volume) and (
+            iterations_per_level > 0 or use_hessian):
+        reasons.append(f"volume {volume!r} misses target {problem.volume!r}")
+    converged = not reasons
+    return EvolverResult(area=area, volume=volume, pressure=final["pressure"] if problem.volume is not None else None,
+                         vertices=vertices, faces=F, face_labels=face_labels, seconds=seconds, levels=tuple(levels),
+                         converged=converged, reason="converged" if converged else "; ".join(reasons),
+                         log=_tail(stdout), energy=final["energy"], clock=final["clock"], area_extrapolated=extrap,
+                         datafile=text)
+
+
