@@ -187,7 +187,7 @@ def _build_project(raw: dict, source: str) -> Project:
         if name in raw:
             tables[name] = _optional_table(name, target, raw[name], messages)
     if messages:
-        raise ProjectError(source, messages)
+        raise ProjectError(source, list(dict.fromkeys(messages)))  # a face = "all" ring repeats its problems
     solver = tables.get("solver") or SolverSettings()
     return Project(source=source, bricks=tuple(bricks), solver=solver, printer=tables.get("printer"),
                    rig=tables.get("rig"), assembly=tables.get("assembly"), raw=raw)
