@@ -1,0 +1,125 @@
+"""Bricks on the lattice: :class:`Placement` and generators for common layouts.
+
+A brick at lattice position ``p = (i, j, k)`` occupies the cube of side ``L`` centred at ``p·L``; face ``+x``
+of the brick at ``p`` touches face ``-x`` of the brick at ``p + (1, 0, 0)``.
+
+    >>> from bricks import BrickSpec, Ring
+    >>> ref = BrickSpec(size=80.0, volume="uniform",
+    ...                 rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in ("+x", "-x", "+y", "-y", "+z", "-z")])
+    >>> [p.position for p in line(ref, 3, axis="y")]
+    [(0, 0, 0), (0, 1, 0), (0, 2, 0)]
+    >>> len(hollow_shell(ref, 3, 3, 3))
+    26
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+from bricks.rotations import IDENTITY, CubeRotation
+from bricks.spec import BrickSpec
+
+Position = tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class Placement:
+    """One brick of an assembly: a unique name, a lattice position and its spec (rings in its own frame)."""
+
+    name: str
+    position: Position
+    spec: BrickSpec
+
+
+def rotation_from_quarter_turns(turns: Sequence[int]) -> CubeRotation:
+    """Quarter turns about x, then y, then z (as in ``[assembly] brick_types.rotation``)."""
+    result = IDENTITY
+    for axis, n in zip("xyz", turns, strict=True):
+        result = CubeRotation.about_axis(axis, int(n)) @ result
+    return result
+
+
+BrickType = BrickSpec | tuple[BrickSpec, CubeRotation]
+
+
+def _resolve(types: BrickType | Sequence[BrickType]) -> list[BrickSpec]:
+    if isinstance(types, BrickSpec) or (isinstance(types, tuple) and len(types) == 2
+                                        and isinstance(types[1], CubeRotation)):
+        types = [types]  # type: ignore[list-item]
+    specs = []
+    for item in types:  # type: ignore[union-attr]
+        if isinstance(item, BrickSpec):
+            specs.append(item)
+        else:
+            spec, rotation = item
+            specs.append(spec if rotation == IDENTITY else spec.rotated(rotation))
+    if not specs:
+        raise ValueError("brick_types: at least one brick type is required")
+    return specs
+
+
+def _name(prefix: str, p: Position) -> str:
+    return f"{prefix}_{p[0]}_{p[1]}_{p[2]}"
+
+
+def _place(specs: list[BrickSpec], cells: Iterable[Position], origin: Position, prefix: str) -> tuple[Placement, ...]:
+    result = []
+    for c in cells:
+        p = (origin[0] + c[0], origin[1] + c[1], origin[2] + c[2])
+        result.append(Placement(_name(prefix, p), p, specs[(c[0] + c[1] + c[2]) % len(specs)]))
+    return tuple(result)
+
+
+def _box(nx: int, ny: int, nz: int) -> list[Position]:
+    for n, axis in ((nx, "nx"), (ny, "ny"), (nz, "nz")):
+        if int(n) < 1:
+            raise ValueError(f"{axis}: must be ≥ 1 (got {n})")
+    return [(i, j, k) for k in range(nz) for j in range(ny) for i in range(nx)]
+
+
+def line(spec: BrickType | Sequence[BrickType], n: int, axis: str = "x", *, origin: Position = (0, 0, 0),
+         prefix: str = "b") -> tuple[Placement, ...]:
+    """``n`` bricks in a row along ``axis``; several types alternate (type ``t mod len(types)``)."""
+    if axis not in ("x", "y", "z"):
+        raise ValueError(f"axis: must be x, y or z (got {axis!r})")
+    shape = [1, 1, 1]
+    shape["xyz".index(axis)] = int(n)
+    return grid(spec, *shape, origin=origin, prefix=prefix)
+
+
+def grid(spec_or_types: BrickType | Sequence[BrickType], nx: int, ny: int, nz: int, *,
+         origin: Position = (0, 0, 0), prefix: str = "b") -> tuple[Placement, ...]:
+    """A full ``nx × ny × nz`` block. Brick ``(i, j, k)`` gets type ``(i + j + k) mod len(types)``; a type is a
+    spec or ``(spec, rotation)`` (the spec turned by ``spec.rotated``)."""
+    return _place(_resolve(spec_or_types), _box(nx, ny, nz), origin, prefix)
+
+
+def hollow_shell(spec: BrickType | Sequence[BrickType], nx: int, ny: int, nz: int, *,
+                 origin: Position = (0, 0, 0), prefix: str = "b") -> tuple[Placement, ...]:
+    """The bricks on the boundary of an ``nx × ny × nz`` box (each ≥ 3), leaving a closed cavity inside."""
+    for n, axis in ((nx, "nx"), (ny, "ny"), (nz, "nz")):
+        if int(n) < 3:
+            raise ValueError(f"{axis}: a hollow shell needs ≥ 3 (got {n})")
+    cells = [c for c in _box(nx, ny, nz)
+             if c[0] in (0, nx - 1) or c[1] in (0, ny - 1) or c[2] in (0, nz - 1)]
+    return _place(_resolve(spec), cells, origin, prefix)
+
+
+def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> tuple[Placement, ...]:
+    """The placements of a generated ``[assembly]`` layout (``line``, ``grid`` or ``shell``).
+
+    ``bricks`` maps the project's brick names to their specs; ``config`` is an :class:`AssemblyConfig`.
+    """
+    if config.layout == "explicit":
+        raise ValueError("layout: 'explicit' places the [[bricks]] themselves; nothing to generate")
+    types = []
+    for t, ref in enumerate(config.brick_types):
+        if ref.brick not in bricks:
+            known = ", ".join(sorted(bricks)) or "none"
+            raise ValueError(f"brick_types[{t}].brick: no brick named {ref.brick!r} (bricks: {known})")
+        types.append((bricks[ref.brick], rotation_from_quarter_turns(ref.rotation)))
+    nx, ny, nz = config.shape
+    if config.layout == "shell":
+        return hollow_shell(types, nx, ny, nz, origin=config.origin, prefix=prefix)
+    return grid(types, nx, ny, nz, origin=config.origin, prefix=prefix)

@@ -1,0 +1,494 @@
+"""Build order: each brick after the first attaches to a cured one, keeps reachable ports, never gets enclosed.
+
+How it works. A valid build order, read backwards, is a *peeling*: starting from the finished structure,
+remove one brick at a time such that
+
+* the removed brick (the one built last among those remaining) has a ring face that is free — no remaining
+  brick against it — and whose neighbouring cell is connected to the outside through empty cells (the
+  bounding box grown by one cell; a hollow shell's cavity is not outside). That face takes the inlet and
+  the illumination port (the inlet opens on a ring's wetted face, the UV source enters through a ring);
+* the remaining bricks stay connected through faces with rings (then, forwards, every brick attaches to at
+  least one cured brick).
+
+Removing bricks only ever opens cells, so reachability grows monotonically: it is kept incrementally (one
+flood fill of the grown box at the start, then each cell is visited once more at most when a pocket opens).
+Connectivity is kept with breadth-first distances from the root (the brick built first): a brick may go
+when every remaining neighbour one step farther from the root keeps another parent, an O(1) test; only
+when no brick passes it is an exact connectivity search run. Total cost is about O(n log n) per candidate
+order.
+
+Several candidate orders (different first bricks and tie-breaks) are peeled; the plan keeps the one with
+the fewest fixator variants, then the most steps with separate inlet and illumination faces, then the most
+reachable port faces; :attr:`Plan.rules` says which rule decided. A brick that blocks every order is named
+with the reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from bricks.faces import Face
+from bricks.rotations import IDENTITY, ROTATIONS, CubeRotation
+from bricks.spec import BrickSpec
+
+from assembly.compat import OFFSETS, Lattice, check_compatibility, fmt_pos, who
+from assembly.config import PortPreferences
+from assembly.errors import AssemblyError
+
+Position = tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class CuredNeighbour:
+    """A cured brick the step's brick attaches to: its name, position and the two touching faces."""
+
+    name: str
+    position: Position
+    face: Face            # the new brick's face
+    neighbour_face: Face  # the cured brick's face
+
+
+@dataclass(frozen=True)
+class PortFaces:
+    """The step's inlet and illumination faces and every face that could take a port (free, ring, reachable)."""
+
+    inlet: Face
+    illumination: Face
+    reachable: tuple[Face, ...]
+
+
+@dataclass(frozen=True)
+class Step:
+    """One build step (``index`` from 1)."""
+
+    index: int
+    brick: str
+    position: Position
+    cured_neighbours: tuple[CuredNeighbour, ...]
+    held_faces: tuple[Face, ...]       # free faces with rings: the fixator holds these
+    port_faces: PortFaces
+    canonical_key: str                 # identifies the brick up to a cube rotation (one solve per key)
+    rotation: CubeRotation             # spec.rotated(rotation) == canonical spec
+    variant: int                       # fixator variant (index into Plan.variants)
+    enclosed_held_faces: tuple[Face, ...] = ()  # held faces whose neighbour cell is an enclosed cavity
+
+    def to_dict(self) -> dict:
+        return {
+            "step": self.index, "brick": self.brick, "position": list(self.position),
+            "cured_neighbours": [{"brick": c.name, "position": list(c.position), "face": c.face.value,
+                                  "neighbour_face": c.neighbour_face.value} for c in self.cured_neighbours],
+            "held_faces": [f.value for f in self.held_faces],
+            "ports": {"inlet": self.port_faces.inlet.value, "illumination": self.port_faces.illumination.value,
+                      "reachable": [f.value for f in self.port_faces.reachable]},
+            "canonical_key": self.canonical_key, "rotation": [list(r) for r in self.rotation.matrix],
+            "fixator_variant": self.variant, "enclosed_held_faces": [f.value for f in self.enclosed_held_faces],
+        }
+
+
+@dataclass(frozen=True)
+class FixatorVariant:
+    """A distinct fixator: a canonical brick and the faces it holds (in the canonical frame)."""
+
+    index: int
+    canonical_key: str
+    held_faces: tuple[Face, ...]
+    steps: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The chosen build order and why it was chosen."""
+
+    steps: tuple[Step, ...]
+    rules: tuple[str, ...]
+    fixator_variants: int
+    variants: tuple[FixatorVariant, ...] = ()
+    size: float = 0.0
+    candidates: tuple[dict, ...] = ()
+    notes: tuple[str, ...] = ()
+    canonical_keys: tuple[str, ...] = field(default=())  # distinct keys, in order of first step
+
+    def step_of(self, brick: str) -> Step:
+        for s in self.steps:
+            if s.brick == brick:
+                return s
+        raise KeyError(brick)
+
+    def to_dict(self) -> dict:
+        return {
+            "size_mm": self.size, "bricks": len(self.steps), "fixator_variants": self.fixator_variants,
+            "rules": list(self.rules), "notes": list(self.notes),
+            "canonical_keys": list(self.canonical_keys),
+            "variants": [{"variant": v.index, "canonical_key": v.canonical_key,
+                          "held_faces": [f.value for f in v.held_faces], "steps": list(v.steps)} for v in self.variants],
+            "candidates": list(self.candidates),
+            "steps": [s.to_dict() for s in self.steps],
+        }
+
+
+# --------------------------------------------------------------------------------------------- symmetry
+
+class _Symmetry:
+    """Canonical forms per distinct spec, and canonical held-face sets (for counting fixator variants)."""
+
+    def __init__(self, specs: Sequence[BrickSpec]):
+        self.canonical: list[tuple[BrickSpec, CubeRotation]] = []
+        self.keys: list[str] = []
+        self.stabiliser: list[tuple[CubeRotation, ...]] = []
+        for spec in specs:
+            canon, rotation = spec.canonical()
+            self.canonical.append((canon, rotation))
+            self.keys.append(canonical_key(canon))
+            # every rotation carrying spec onto its canonical form (more than one for a symmetric brick)
+            self.stabiliser.append(tuple(r for r in ROTATIONS if spec.rotated(r) == canon))
+        self._held: dict[tuple[int, frozenset], tuple[str, tuple[Face, ...]]] = {}
+
+    def variant_key(self, sid: int, held: frozenset) -> tuple[str, tuple[Face, ...]]:
+        key = (sid, held)
+        if key not in self._held:
+            best = min(tuple(sorted((r.face(f) for f in held), key=lambda f: f.index)) for r in self.stabiliser[sid])
+            self._held[key] = (self.keys[sid], best)
+        return self._held[key]
+
+
+def canonical_key(canonical_spec: BrickSpec) -> str:
+    """A short, stable name of a canonical brick (hash of its JSON)."""
+    text = canonical_spec.rotated(IDENTITY).model_dump_json()  # rotated() sorts the rings
+    return "c" + hashlib.sha1(text.encode()).hexdigest()[:10]
+
+
+# --------------------------------------------------------------------------------------------- peeling
+
+@dataclass
+class _Removal:
+    brick: int
+    cured: tuple[tuple[Face, int], ...]
+    held: tuple[Face, ...]
+    ports: tuple[Face, ...]
+    enclosed: tuple[Face, ...]
+
+
+class _Stuck(Exception):
+    def __init__(self, remaining: list[int], reasons: dict[int, str]):
+        self.remaining = remaining
+        self.reasons = reasons
+
+
+class _Grid:
+    """Occupancy and outside-reachability of the bounding box grown by one cell, as flat byte arrays."""
+
+    def __init__(self, lattice: Lattice):
+        import numpy as np
+        from scipy import ndimage
+
+        pos = np.array(lattice.positions, dtype=np.int64)
+        self.lo = pos.min(axis=0) - 1
+        dims = pos.max(axis=0) - self.lo + 2
+        self.dims = tuple(int(d) for d in dims)
+        sy, sz = self.dims[1], self.dims[2]
+        self.steps = {f: (OFFSETS[f][0] * sy + OFFSETS[f][1]) * sz + OFFSETS[f][2] for f in Face}
+        rel = pos - self.lo
+        self.cell = [int(c) for c in (rel[:, 0] * sy + rel[:, 1]) * sz + rel[:, 2]]
+        occ = np.zeros(self.dims, dtype=bool)
+        occ[rel[:, 0], rel[:, 1], rel[:, 2]] = True
+        labels, _ = ndimage.label(~occ)  # 6-connected empty regions
+        self.initial_reached = (labels == labels[0, 0, 0]).ravel()
+        self.initial_occupied = occ.ravel()
+
+    def unravel(self, cell: int) -> Position:
+        sy, sz = self.dims[1], self.dims[2]
+        x, rest = divmod(cell, sy * sz)
+        y, z = divmod(rest, sz)
+        return (int(x + self.lo[0]), int(y + self.lo[1]), int(z + self.lo[2]))
+
+
+def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: int) -> list[_Removal]:
+    """Removal order (last-built first). ``tie[b]``: forward tie-break key (smaller builds earlier)."""
+    n = len(lattice.positions)
+    occupied = bytearray(grid.initial_occupied.tobytes())
+    reached = bytearray(grid.initial_reached.tobytes())
+    brick_at = {c: b for b, c in enumerate(grid.cell)}
+    ring_faces, bonds, cell, steps = lattice.ring_faces, lattice.bonds, grid.cell, grid.steps
+    removed = bytearray(n)
+    remaining = n
+
+    def distances() -> list[int]:
+        dist = [-1] * n
+        dist[root] = 0
+        queue = deque([root])
+        while queue:
+            b = queue.popleft()
+            for _, nb in bonds[b]:
+                if dist[nb] < 0 and not removed[nb]:
+                    dist[nb] = dist[b] + 1
+                    queue.append(nb)
+        return dist
+
+    dist = distances()
+
+    def parent_counts() -> list[int]:
+        return [sum(1 for _, nb in bonds[b] if not removed[nb] and dist[nb] == dist[b] - 1) for b in range(n)]
+
+    parents = parent_counts()
+    # open[b]: ring faces of b that are free and reachable now (monotone: only grows)
+    open_count = [sum(1 for f in ring_faces[b] if reached[cell[b] + steps[f]]) for b in range(n)]
+    heap: list[tuple] = []
+    waiting: dict[int, list[int]] = {}
+
+    # pop order = removal order = reverse build order: farthest from the root first, then the largest tie key
+    back = [tuple(-x for x in t) for t in tie]
+
+    def push(b: int) -> None:
+        if b != root and not removed[b]:
+            heapq.heappush(heap, (-dist[b], back[b], b))
+
+    for b in range(n):
+        if open_count[b] >= need:
+            push(b)
+
+    def safe(b: int) -> int | None:
+        """None if removing b keeps the BFS-parent invariant, else a child blocking it."""
+        d = dist[b] + 1
+        for _, nb in bonds[b]:
+            if not removed[nb] and dist[nb] == d and parents[nb] < 2:
+                return nb
+        return None
+
+    def connected_without(b: int) -> bool:
+        start = root
+        seen = {start, b}
+        stack = [start]
+        count = 1
+        while stack:
+            x = stack.pop()
+            for _, nb in bonds[x]:
+                if nb not in seen and not removed[nb]:
+                    seen.add(nb)
+                    count += 1
+                    stack.append(nb)
+        return count == remaining - 1
+
+    def remove(b: int) -> _Removal:
+        nonlocal remaining
+        c = cell[b]
+        cured = tuple((f, nb) for f, nb in bonds[b] if not removed[nb])
+        cured_faces = {f for f, _ in cured}
+        held = tuple(f for f in Face if f in ring_faces[b] and f not in cured_faces)
+        ports = tuple(f for f in held if reached[c + steps[f]])
+        enclosed = tuple(f for f in held if not reached[c + steps[f]])
+        removed[b] = 1
+        remaining -= 1
+        occupied[c] = 0
+        d = dist[b] + 1
+        for _, nb in bonds[b]:
+            if not removed[nb] and dist[nb] == d:
+                parents[nb] -= 1
+        if any(reached[c + s] for s in steps.values()):
+            reached[c] = 1
+            queue = [c]
+            while queue:
+                x = queue.pop()
+                for f, s in steps.items():
+                    y = x + s
+                    if occupied[y]:
+                        nb = brick_at[y]
+                        if f.opposite in ring_faces[nb]:
+                            open_count[nb] += 1
+                            if open_count[nb] == need:
+                                push(nb)
+                    elif not reached[y]:
+                        reached[y] = 1
+                        queue.append(y)
+        for w in waiting.pop(b, ()):
+            push(w)
+        return _Removal(b, cured, held, ports, enclosed)
+
+    order: list[_Removal] = []
+    while remaining > 1:
+        chosen = None
+        while heap:
+            _, _, b = heapq.heappop(heap)
+            if removed[b]:
+                continue
+            blocker = safe(b)
+            if blocker is None:
+                chosen = b
+                break
+            waiting.setdefault(blocker, []).append(b)
+        if chosen is None:
+            # exact test on every candidate left waiting (rare): the invariant is conservative
+            candidates = sorted({w for ws in waiting.values() for w in ws if not removed[w]},
+                                key=lambda w: (-dist[w], back[w], w))
+            for w in candidates:
+                if connected_without(w):
+                    chosen = w
+                    break
+            if chosen is None:
+                reasons = {}
+                for b in range(n):
+                    if removed[b] or b == root:
+                        continue
+                    reasons[b] = "articulation" if open_count[b] >= need else "ports"
+                raise _Stuck([b for b in range(n) if not removed[b]], reasons)
+            order.append(remove(chosen))
+            dist = distances()
+            parents = parent_counts()
+            waiting.clear()
+            heap = []
+            for b in range(n):
+                if not removed[b] and open_count[b] >= need:
+                    push(b)
+            continue
+        order.append(remove(chosen))
+    order.append(remove(root))
+    return order
+
+
+# --------------------------------------------------------------------------------------------- planning
+
+def _describe_block(lattice: Lattice, grid: _Grid, remaining: list[int], b: int, reason: str) -> str:
+    pl = lattice.placements[b]
+    left = set(remaining)
+    if reason == "articulation":
+        return (f"brick {who(pl)}: it joins parts of the structure; built last among these, the bricks beyond it "
+                f"would have had nothing cured to attach to")
+    parts = []
+    for f in Face:
+        nb = lattice.neighbour(b, f)
+        if f not in lattice.ring_faces[b]:
+            continue
+        if nb is not None and nb in left:
+            parts.append(f"{f.value} against cured {who(lattice.placements[nb])}")
+        else:
+            p = pl.position
+            d = OFFSETS[f]
+            parts.append(f"{f.value} faces enclosed cell {fmt_pos((p[0] + d[0], p[1] + d[1], p[2] + d[2]))}")
+    bare = [f.value for f in Face if f not in lattice.ring_faces[b]]
+    if bare:
+        parts.append(f"no rings on {' '.join(bare)}")
+    return f"brick {who(pl)}: no free ring face reachable from outside for the inlet and UV port — " + "; ".join(parts)
+
+
+def plan(placements: Sequence, *, ports: PortPreferences | None = None, tolerance_mm: float = 0.01,
+         first_brick: str | None = None, lattice: Lattice | None = None) -> Plan:
+    """Check compatibility and find a build order (see the module docstring).
+
+    ``placements``: objects with ``.name``, ``.position`` (3 ints) and ``.spec`` (:class:`BrickSpec`).
+    Raises :class:`AssemblyError` for incompatible faces, disconnected or overlapping bricks, and when no
+    order works (naming the brick that blocks and why).
+    """
+    ports = ports or PortPreferences()
+    lattice = lattice or check_compatibility(placements, tolerance_mm=tolerance_mm)
+    n = len(lattice.positions)
+    need = 2 if ports.distinct else 1
+    grid = _Grid(lattice)
+    symmetry = _Symmetry(lattice.specs)
+    positions = lattice.positions
+    names = [pl.name for pl in lattice.placements]
+
+    # candidate first bricks
+    roots: list[tuple[str, int]] = []
+    if first_brick is not None:
+        if first_brick not in names:
+            raise AssemblyError(f"first_brick: no brick named {first_brick!r}")
+        roots.append(("the configured first brick", names.index(first_brick)))
+    else:
+        centroid = tuple(sum(p[i] for p in positions) / n for i in range(3))
+        central = min(range(n), key=lambda b: (sum((positions[b][i] - centroid[i]) ** 2 for i in range(3)), positions[b]))
+        low = min(range(n), key=lambda b: (positions[b][2], positions[b][1], positions[b][0]))
+        for label, b in (("the lowest corner brick (min z, y, x)", low), ("the brick nearest the centroid", central)):
+            if b not in [r for _, r in roots]:
+                roots.append((label, b))
+    ties = (("by z, y, x", [(p[2], p[1], p[0]) for p in positions]),
+            ("by x, y, z", [p for p in positions]))
+
+    results = []
+    stuck: _Stuck | None = None
+    for root_label, root in roots:
+        for tie_label, tie in ties:
+            try:
+                removals = _peel(lattice, grid, root, tie, need)
+            except _Stuck as error:
+                stuck = stuck or error
+                continue
+            results.append((root_label, root, tie_label, removals))
+    if not results:
+        assert stuck is not None
+        blocking = sorted(stuck.reasons, key=lambda b: (stuck.reasons[b] != "ports", positions[b]))
+        shown = [_describe_block(lattice, grid, stuck.remaining, b, stuck.reasons[b]) for b in blocking[:6]]
+        names_left = ", ".join(f"'{names[b]}'" for b in stuck.remaining[:8]) + (" …" if len(stuck.remaining) > 8 else "")
+        head = (f"no build order: among the {len(stuck.remaining)} brick(s) {names_left}, whichever is built last "
+                f"cannot be built — it would be enclosed or cut off. Blocking: "
+                f"{who(lattice.placements[blocking[0]]) if blocking else who(lattice.placements[stuck.remaining[0]])}")
+        raise AssemblyError([head] + shown, tuple(names[b] for b in blocking[:6]))
+
+    ranked = ports.ranked()
+    scored = []
+    for c, (root_label, root, tie_label, removals) in enumerate(results):
+        variants: dict[tuple, int] = {}
+        two, total = 0, 0
+        for r in removals:
+            variants.setdefault(symmetry.variant_key(lattice.spec_ids[r.brick], frozenset(r.held)), len(variants))
+            two += len(r.ports) >= 2
+            total += len(r.ports)
+        scored.append({"candidate": c, "first_brick": names[root], "first_brick_rule": root_label,
+                       "tie_break": tie_label, "fixator_variants": len(variants), "steps_with_two_port_faces": two,
+                       "reachable_port_faces": total})
+    best = min(scored, key=lambda s: (s["fixator_variants"], -s["steps_with_two_port_faces"],
+                                      -s["reachable_port_faces"], s["candidate"]))
+    rules = ["required: every brick after the first attaches to a cured brick through matching rings; its inlet and "
+             "illumination ports sit on free ring faces reachable from outside; no brick is left enclosed "
+             f"({len(scored)} candidate order(s) satisfy this)"]
+    pool = scored
+    for label, key in (("fewest fixator variants", lambda s: s["fixator_variants"]),
+                       ("most steps with separate inlet and illumination faces", lambda s: -s["steps_with_two_port_faces"]),
+                       ("most reachable port faces", lambda s: -s["reachable_port_faces"])):
+        values = sorted({abs(key(s)) for s in pool})
+        top = min(key(s) for s in pool)
+        kept = [s for s in pool if key(s) == top]
+        if len(pool) == 1:
+            break
+        if len(kept) < len(pool):
+            rules.append(f"{label}: {abs(top)} (candidates ranged {values[0]}–{values[-1]}) — this rule chose")
+        else:
+            rules.append(f"{label}: all {len(pool)} remaining candidates tie at {abs(top)}")
+        pool = kept
+    if len(pool) > 1:
+        rules.append(f"tie-break: first of {len(pool)} equal candidates in the fixed order (first brick, then order)")
+    rules.append(f"chosen: first brick {who(lattice.placements[results[best['candidate']][1]])} "
+                 f"({best['first_brick_rule']}); bricks built outward by bond distance from it, ties {best['tie_break']}")
+
+    removals = results[best["candidate"]][3]
+    steps, variant_index, variant_steps = [], {}, {}
+    for i, r in enumerate(reversed(removals)):
+        b = r.brick
+        sid = lattice.spec_ids[b]
+        vkey = symmetry.variant_key(sid, frozenset(r.held))
+        v = variant_index.setdefault(vkey, len(variant_index))
+        variant_steps.setdefault(v, []).append(i + 1)
+        reach = tuple(f for f in ranked if f in r.ports)
+        if not reach:  # only the first brick may have none (all faces free and outside)
+            reach = tuple(f for f in ranked if f in r.held)
+        illumination = reach[0]
+        inlet = reach[1] if len(reach) > 1 else reach[0]
+        steps.append(Step(
+            index=i + 1, brick=names[b], position=positions[b],
+            cured_neighbours=tuple(CuredNeighbour(names[nb], positions[nb], f, f.opposite) for f, nb in r.cured),
+            held_faces=r.held, port_faces=PortFaces(inlet, illumination, reach),
+            canonical_key=symmetry.keys[sid], rotation=symmetry.canonical[sid][1], variant=v,
+            enclosed_held_faces=r.enclosed))
+    variants = tuple(FixatorVariant(v, key[0], key[1], tuple(variant_steps[v])) for key, v in variant_index.items())
+    notes = []
+    enclosed_steps = [s for s in steps if s.enclosed_held_faces]
+    if enclosed_steps:
+        notes.append(f"{len(enclosed_steps)} step(s) hold rings on faces towards an enclosed cavity (e.g. step "
+                     f"{enclosed_steps[0].index}, brick '{enclosed_steps[0].brick}' "
+                     f"{' '.join(f.value for f in enclosed_steps[0].enclosed_held_faces)}): those fixator parts must "
+                     f"come out through the brick's ring openings")
+    keys = tuple(dict.fromkeys(s.canonical_key for s in steps))
+    return Plan(steps=tuple(steps), rules=tuple(rules), fixator_variants=len(variants), variants=variants,
+                size=lattice.size, candidates=tuple(scored), notes=tuple(notes), canonical_keys=keys)

@@ -1,0 +1,299 @@
+"""Assembly: compatibility, connectivity, build order, symmetry dedup (fast: a stand-in solver)."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+import trimesh
+
+import assembly
+from assembly import AssemblyConfig, AssemblyError, Placement, SolutionCache
+from bricks import ROTATIONS, BrickSpec, Face, Ring
+from bricks.rotations import MIRRORS, CubeRotation
+from tests.test_assembly_helpers import FACES, fake_solve, reference, validate_plan
+
+# --------------------------------------------------------------------------------------------- config
+
+
+def test_config_rejects_bad_values_with_range():
+    with pytest.raises(ValueError, match="less than or equal to 1"):
+        AssemblyConfig(tolerance_mm=2.0)
+    with pytest.raises(ValueError, match="greater than or equal to 1"):
+        AssemblyConfig(shape=(0, 2, 2))
+    with pytest.raises(ValueError, match="brick_types"):
+        AssemblyConfig(layout="grid", shape=(2, 2, 2))
+    with pytest.raises(ValueError, match="at most one entry"):
+        AssemblyConfig(layout="line", shape=(2, 2, 1), brick_types=[{"brick": "a"}])
+    with pytest.raises(ValueError, match="unexpected|extra|not permitted"):
+        AssemblyConfig(colour="red")
+    with pytest.raises(ValueError, match="each face at most once"):
+        AssemblyConfig(ports={"order": ["+x", "+x"]})
+
+
+def test_generate_from_config_applies_rotation():
+    asym = BrickSpec(size=80.0, volume="uniform", rings=[Ring(face="+x", r_in=10, r_out=15), Ring(face="-x", r_in=10, r_out=15)])
+    cfg = AssemblyConfig(layout="line", shape=(1, 1, 3), brick_types=[{"brick": "tube", "rotation": (0, 1, 0)}])
+    placements = assembly.generate(cfg, {"tube": asym})
+    assert [p.position for p in placements] == [(0, 0, 0), (0, 0, 1), (0, 0, 2)]
+    # a quarter turn about y carries the x tube onto z: the line along z is then connected
+    assert set(placements[0].spec.faces_with_rings) == {Face.PZ, Face.NZ}
+    assert len(assembly.plan(placements).steps) == 3
+    with pytest.raises(ValueError, match="no brick named 'nope'"):
+        assembly.generate(AssemblyConfig(layout="grid", brick_types=[{"brick": "nope"}]), {"tube": asym})
+
+
+# --------------------------------------------------------------------------------------------- compatibility
+
+
+def _pair(spec_a, spec_b, offset=(1, 0, 0)):
+    return (Placement("a", (0, 0, 0), spec_a), Placement("b", offset, spec_b))
+
+
+def test_mirrored_rings_match_and_unmirrored_do_not():
+    # ring at (u, v) = (0, 5) on +x of a is the ring at (5, 0) on -x of b (u and v swap across the face)
+    a = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+x", center=(0.0, 5.0), r_in=20, r_out=25)])
+    b_ok = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-x", center=Face.PX.mirrored_uv((0.0, 5.0)), r_in=20, r_out=25)])
+    assert Face.PX.mirrored_uv((0.0, 5.0)) == (5.0, 0.0)
+    assembly.check_compatibility(_pair(a, b_ok))
+    b_bad = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-x", center=(0.0, 5.0), r_in=20, r_out=25)])
+    with pytest.raises(AssemblyError) as info:
+        assembly.check_compatibility(_pair(a, b_bad))
+    text = str(info.value)
+    assert "bricks 'a' (0,0,0) +x and 'b' (1,0,0) -x: ring +x#0 at (0.0, 5.0) r_in 20 r_out 25 has no match on the neighbour" in text
+    assert set(info.value.bricks) == {"a", "b"}
+
+
+def test_tolerance_and_radius_mismatch():
+    a = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+y", r_in=20, r_out=25)])
+    near = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-y", center=(0.004, 0.0), r_in=20.005, r_out=25)])
+    assembly.check_compatibility(_pair(a, near, (0, 1, 0)), tolerance_mm=0.01)
+    with pytest.raises(AssemblyError, match=r"'a' \(0,0,0\) \+y and 'b' \(0,1,0\) -y"):
+        assembly.check_compatibility(_pair(a, near, (0, 1, 0)), tolerance_mm=0.001)
+    wider = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-y", r_in=20, r_out=26)])
+    with pytest.raises(AssemblyError, match="r_out 25 has no match"):
+        assembly.check_compatibility(_pair(a, wider, (0, 1, 0)))
+
+
+def test_rings_on_one_side_only():
+    a = reference()
+    b = reference(faces=("+x", "+y", "-y", "+z", "-z"))  # no ring on -x, which touches a's +x
+    with pytest.raises(AssemblyError) as info:
+        assembly.check_compatibility(_pair(a, b))
+    assert "bricks 'a' (0,0,0) +x and 'b' (1,0,0) -x: 'a' has 1 ring(s) on +x, 'b' has none on -x" in str(info.value)
+
+
+def test_overlapping_positions_sizes_and_names():
+    with pytest.raises(AssemblyError, match=r"bricks 'a' \(0,0,0\) and 'b' \(0,0,0\): overlapping positions"):
+        assembly.check_compatibility(_pair(reference(), reference(), (0, 0, 0)))
+    with pytest.raises(AssemblyError, match="sizes differ"):
+        assembly.check_compatibility(_pair(reference(), reference(size=60.0, r_in=10, r_out=15)))
+    with pytest.raises(AssemblyError, match="the same name twice"):
+        assembly.check_compatibility((Placement("a", (0, 0, 0), reference()), Placement("a", (1, 0, 0), reference())))
+
+
+def test_disconnected_bricks_are_named():
+    placements = assembly.line(reference(), 3) + (Placement("lost", (5, 0, 0), reference()),)
+    with pytest.raises(AssemblyError) as info:
+        assembly.check_compatibility(placements)
+    text = str(info.value)
+    assert "bricks 'lost' (5,0,0) and 'b_2_0_0' (2,0,0): not connected" in text
+    assert set(info.value.bricks) == {"lost", "b_2_0_0"}
+    # touching without rings on either side is no attachment either
+    pair = (Placement("top", (0, 0, 1), reference(faces=("+x", "-x", "+y", "-y", "+z"))),
+            Placement("bottom", (0, 0, 0), reference(faces=("+x", "-x", "+y", "-y", "-z"))))
+    with pytest.raises(AssemblyError, match=r"bricks 'top' \(0,0,1\) -z and 'bottom' \(0,0,0\) \+z: not connected.*share no rings"):
+        assembly.check_compatibility(pair)
+
+
+def test_generated_layouts_are_compatible():
+    ref = reference()
+    assert len(assembly.check_compatibility(assembly.grid(ref, 3, 2, 2)).positions) == 12
+    # an off-centre tube along x stays compatible with itself along x (the -x ring sits at the mirrored place)
+    tube = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+x", center=(0.0, 5.0), r_in=10, r_out=15),
+                                                   Ring(face="-x", center=(5.0, 0.0), r_in=10, r_out=15)])
+    assembly.check_compatibility(assembly.line(tube, 4, axis="x"))
+    # rotated copies: the same tube turned onto z forms a compatible line along z
+    turned = assembly.line((tube, CubeRotation.about_axis("y", 1)), 4, axis="z")
+    assembly.check_compatibility(turned)
+    with pytest.raises(AssemblyError):
+        assembly.check_compatibility(assembly.line(tube, 2, axis="y"))  # no rings on ±y: not connected
+    assert len(assembly.hollow_shell(ref, 4, 3, 3)) == 4 * 3 * 3 - 2
+
+
+# --------------------------------------------------------------------------------------------- ordering
+
+
+def test_block_3x3x3_centre_stays_buildable():
+    placements = assembly.grid(reference(), 3, 3, 3)
+    plan = assembly.plan(placements)
+    validate_plan(plan, placements)
+    centre = plan.step_of("b_1_1_1")
+    assert centre.port_faces.reachable  # a free ring face reachable from outside at its step
+    assert len(centre.cured_neighbours) < 6
+    assert plan.fixator_variants == len(plan.variants) >= 1
+    assert any("fewest fixator variants" in r for r in plan.rules)
+
+
+@pytest.mark.parametrize("layout", ["line", "grid", "shell", "slab"])
+def test_every_step_valid(layout):
+    ref = reference()
+    placements = {"line": lambda: assembly.line(ref, 6, axis="z"),
+                  "grid": lambda: assembly.grid(ref, 4, 3, 3),
+                  "shell": lambda: assembly.hollow_shell(ref, 4, 4, 4),
+                  "slab": lambda: assembly.grid(ref, 5, 5, 1)}[layout]()
+    plan = assembly.plan(placements)
+    validate_plan(plan, placements)
+
+
+def _random_polycube(rng: random.Random, n: int) -> list[tuple[int, int, int]]:
+    cells = {(0, 0, 0)}
+    while len(cells) < n:
+        c = rng.choice(sorted(cells))
+        d = rng.choice([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)])
+        cells.add((c[0] + d[0], c[1] + d[1], c[2] + d[2]))
+    return sorted(cells)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_random_structures_valid(seed):
+    rng = random.Random(seed)
+    cells = _random_polycube(rng, rng.randint(10, 60))
+    placements = [Placement(f"p{i}", c, reference()) for i, c in enumerate(cells)]
+    plan = assembly.plan(placements)
+    validate_plan(plan, placements)
+
+
+def test_distinct_ports_policy():
+    placements = assembly.grid(reference(), 3, 3, 3)
+    plan = assembly.plan(placements, ports=assembly.PortPreferences(distinct=True, order=("-z",)))
+    validate_plan(plan, placements)
+    for step in plan.steps:
+        assert step.port_faces.inlet != step.port_faces.illumination
+    first = plan.steps[0]
+    assert first.port_faces.illumination == Face.NZ  # preferred face, free on the first brick
+
+
+def test_sealed_pair_is_unbuildable():
+    a = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+x", r_in=10, r_out=15)])
+    b = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-x", r_in=10, r_out=15)])
+    with pytest.raises(AssemblyError) as info:
+        assembly.plan(_pair(a, b))
+    text = str(info.value)
+    assert "no build order" in text and "'a' (0,0,0)" in text and "'b' (1,0,0)" in text
+    assert "against cured" in text
+
+
+def _sealed_shell(n: int = 3) -> list[Placement]:
+    """A hollow shell whose bricks have no rings on their outward faces: the last brick closes the cavity."""
+    result = []
+    for p in assembly.hollow_shell(reference(), n, n, n):
+        faces = []
+        for f in FACES:
+            d = tuple(int(c) for c in Face(f).normal)
+            q = tuple(p.position[i] + d[i] for i in range(3))
+            if all(0 <= q[i] < n for i in range(3)):
+                faces.append(f)
+        result.append(Placement(p.name, p.position, reference(faces=faces)))
+    return result
+
+
+def test_unbuildable_enclosure_is_rejected_with_names():
+    placements = _sealed_shell()
+    with pytest.raises(AssemblyError) as info:
+        assembly.plan(placements)
+    text = str(info.value)
+    assert "no build order" in text and "enclosed" in text
+    assert info.value.bricks and all(name in {p.name for p in placements} for name in info.value.bricks)
+    assert f"'{info.value.bricks[0]}'" in text
+    # the same shell with one outward ring can be finished through it
+    fixed = list(placements)
+    corner = fixed[0]
+    fixed[0] = Placement(corner.name, corner.position,
+                         reference(faces=tuple(f.value for f in corner.spec.faces_with_rings) + ("-z",)))
+    plan = assembly.plan(fixed)
+    validate_plan(plan, fixed)
+
+
+def test_plan_is_deterministic_and_order_independent():
+    placements = list(assembly.grid(reference(), 4, 3, 2))
+    first = assembly.plan(placements).to_dict()
+    assert assembly.plan(placements).to_dict() == first
+    random.Random(3).shuffle(placements)
+    assert assembly.plan(placements).to_dict() == first
+
+
+def test_first_brick_option():
+    placements = assembly.grid(reference(), 3, 3, 1)
+    plan = assembly.plan(placements, first_brick="b_2_2_0")
+    assert plan.steps[0].brick == "b_2_2_0"
+    validate_plan(plan, placements)
+    with pytest.raises(AssemblyError, match="no brick named"):
+        assembly.plan(placements, first_brick="zzz")
+
+
+def test_fixator_variants_counted_up_to_rotation():
+    # a line of reference bricks built from one end: the first holds 6 faces, each later one 5 (its cured
+    # neighbour on one side) → two variants, whichever end it starts from
+    plan = assembly.plan(assembly.line(reference(), 5))
+    assert plan.fixator_variants == 2
+    assert [len(s.held_faces) for s in plan.steps] == [6, 5, 5, 5, 5]
+
+
+# --------------------------------------------------------------------------------------------- solution cache
+
+
+def _asymmetric() -> BrickSpec:
+    return BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+x", center=(3.0, 5.0), r_in=10, r_out=14),
+                                                   Ring(face="+y", r_in=8, r_out=12),
+                                                   Ring(face="-z", center=(-4.0, 0.0), r_in=6, r_out=9)])
+
+
+def _rows(a) -> np.ndarray:
+    a = np.round(np.asarray(a, float), 6) + 0.0
+    return a[np.lexsort(a.T[::-1])]
+
+
+def test_cache_solves_once_and_rotates_into_place():
+    calls = []
+
+    def solve(spec):
+        calls.append(spec)
+        return fake_solve(spec)
+
+    cache = SolutionCache(solve)
+    base = _asymmetric()
+    for rotation in ROTATIONS:
+        spec = base.rotated(rotation)
+        got = cache.get(spec)
+        direct = fake_solve(spec)
+        np.testing.assert_allclose(_rows(got.vertices), _rows(direct.vertices), atol=1e-6)
+        mesh = trimesh.Trimesh(got.vertices, got.faces, process=False)
+        assert mesh.volume == pytest.approx(direct.volume, rel=1e-9)
+    assert cache.solves == 1 and cache.hits == 23 and len(calls) == 1
+    canon, rotation = base.canonical()
+    assert calls[0] == canon and base.rotated(rotation) == canon
+
+
+def test_mirror_keeps_faces_outward():
+    result = fake_solve(_asymmetric())
+    mirrored = assembly.rotate_solution(result, MIRRORS[0])
+    mesh = trimesh.Trimesh(mirrored.vertices, mirrored.faces, process=False)
+    assert mesh.volume == pytest.approx(result.volume, rel=1e-9) and mesh.volume > 0
+
+
+def test_grid_of_one_type_one_solve_per_distinct_configuration():
+    base = _asymmetric()
+    types = [(base, r) for r in ROTATIONS[:3]] + [reference()]
+    placements = [Placement(f"p{i}", (i, 0, 0), types_spec) for i, types_spec in
+                  enumerate(t if isinstance(t, BrickSpec) else t[0].rotated(t[1]) for t in types * 5)]
+    cache = SolutionCache(fake_solve)
+    for p in placements:
+        cache.get(p.spec)
+    assert cache.solves == len({p.spec.canonical()[0] for p in placements}) == 2
+    assert cache.hits == len(placements) - 2
+    grid_cache = SolutionCache(fake_solve)
+    for p in assembly.grid(reference(), 6, 6, 6):
+        grid_cache.get(p.spec)
+    assert grid_cache.solves == 1
