@@ -288,6 +288,9 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
     tidy = ("V; " if average else "") + ("u; " if equiangulate else "")
     lines = [
         "quiet on",
+        # the default hessian_normal mode moves vertices only along the surface normal and so never
+        # finds the tangential redistribution a fixed discrete mesh needs: its "minimum" is not one
+        "hessian_normal off",
         f"lqf_tol := {energy_tolerance!r}",
         f"lqf_atol := {(area_tolerance if area_tolerance is not None else -1.0)!r}",
         "lqf_done := 0",
@@ -297,6 +300,8 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
         "lqf_steps := 0",
         "lqf_change := 0",
         "lqf_old := 0",
+        "lqf_gold := 0",
+        "lqf_gchange := 0",
         "lqf_relax := {",
         "  lqf_steps := 0;",
         f"  if {iterations_per_level} > 0 then {{ g {g_half}; {tidy} g {g_rest}; }};",
@@ -312,15 +317,22 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
             "    lqf_change := abs(lqf_old - total_energy);",
             "    lqf_steps += 1;",
             "  };",
-            "  if lqf_change > lqf_tol * abs(total_energy) then lqf_ok := 0;",
         ]
-    else:
-        lines += ["  lqf_change := 0;"]
     lines += [
+        "  lqf_gold := total_energy;",
+        "  g 2;",
+        "  lqf_gchange := abs(lqf_gold - total_energy);",
+        "  if lqf_change > lqf_tol * abs(total_energy) or lqf_gchange > lqf_tol * abs(total_energy) then lqf_ok := 0;",
         "}",
+    ] if (use_hessian or iterations_per_level > 0) else [
+        "  lqf_change := 0;",
+        "  lqf_gchange := 0;",
+        "}",
+    ]
+    lines += [
         "lqf_report := {",
-        f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g\\n", lqf_level, facet_count, vertex_count, '
-        f"total_energy, {vol}, {press}, lqf_change, lqf_steps, clock;",
+        f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g %.17g\\n", lqf_level, facet_count, '
+        f"vertex_count, total_energy, {vol}, {press}, lqf_change, lqf_steps, clock, lqf_gchange;",
         "}",
     ]
     for level in range(refine_levels + 1):
@@ -358,7 +370,7 @@ def _parse(stdout: str):
         if kind == "LEVEL":
             levels.append(dict(level=int(tok[2]), facets=int(tok[3]), vertices=int(tok[4]), area=float(tok[5]),
                                volume=float(tok[6]), pressure=float(tok[7]), energy_change=float(tok[8]),
-                               steps=int(tok[9]), clock=float(tok[10])))
+                               steps=int(tok[9]), clock=float(tok[10]), gradient_step_change=float(tok[11])))
         elif kind == "FINAL":
             final = dict(energy=float(tok[2]), volume=float(tok[3]), pressure=float(tok[4]), ok=int(tok[5]),
                          done=int(tok[6]), clock=float(tok[7]))
@@ -436,7 +448,8 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
 
     reasons = []
     if not final["ok"]:
-        bad = [lv["level"] for lv in levels if lv["energy_change"] > energy_tolerance * abs(lv["area"])]
+        bad = [lv["level"] for lv in levels
+               if max(lv["energy_change"], lv["gradient_step_change"]) > energy_tolerance * abs(lv["area"])]
         reasons.append(f"energy change above {energy_tolerance:g} (relative) at level(s) {bad}")
     extrap = None
     if len(levels) >= 2:

@@ -16,7 +16,7 @@ def _tube(z0: float, z1: float, radius: float, n_theta: int, n_z: int, profile=N
     theta = 2 * np.pi * np.arange(n_theta) / n_theta
     z = np.linspace(z0, z1, n_z + 1)
     r = np.full_like(z, radius) if profile is None else profile(z)
-    V = np.array([[ri * np.cos(t), ri * np.sin(t), zi] for zi, ri in zip(z, r) for t in theta])
+    V = np.array([[ri * np.cos(t), ri * np.sin(t), zi] for zi, ri in zip(z, r, strict=True) for t in theta])
     F = []
     for i in range(n_z):
         for j in range(n_theta):
@@ -61,7 +61,7 @@ def catenoid_film(h: float = 1.0, radius: float = 1.0, n_theta: int = 24, n_z: i
 
 def _fan(center_index: int, rim: np.ndarray, up: bool) -> np.ndarray:
     nxt = np.roll(rim, -1)
-    return np.array([(center_index, a, b) if up else (center_index, b, a) for a, b in zip(rim, nxt)], int)
+    return np.array([(center_index, a, b) if up else (center_index, b, a) for a, b in zip(rim, nxt, strict=True)], int)
 
 
 def liquid_bridge(radius: float = 1.0, length: float = 2.0, rel_volume: float = 1.2, n_theta: int = 24,
