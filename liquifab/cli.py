@@ -131,10 +131,11 @@ def _check(file: Path, all_errors: bool) -> None:
     try:
         project = load_project(file)
     except ProjectError as error:
-        if all_errors and len(error.messages) > 1:
-            for message in error.messages[1:]:
-                _fail(f"error: {error.source}: {message}")
-        raise
+        if not all_errors:
+            raise
+        for message in error.messages:
+            _fail(f"error: {error.source}: {message}")
+        raise typer.Exit(EXIT_USER_ERROR) from None
     console = Console()
     console.print(summary_table(project))
     distinct = len(project.distinct_specs())

@@ -110,8 +110,9 @@ def test_specs_are_frozen_and_compare_by_content():
     spec = BrickSpec.model_validate(brick())
     with pytest.raises(ValidationError):
         spec.size = 10.0  # type: ignore[misc]
-    reordered = BrickSpec(size=80.0, volume=60000.0, rings=[Ring(face="-x", r_in=20, r_out=25), Ring(face="+x", r_in=20, r_out=25)])
-    same = BrickSpec(size=80.0, volume=60000.0, rings=[Ring(face="+x", r_in=20, r_out=25), Ring(face="-x", r_in=20, r_out=25)])
+    east, west = Ring(face="+x", r_in=20, r_out=25), Ring(face="-x", r_in=20, r_out=25)
+    reordered = BrickSpec(size=80.0, volume=60000.0, rings=[west, east])
+    same = BrickSpec(size=80.0, volume=60000.0, rings=[east, west])
     assert reordered == same and hash(reordered) == hash(same)
 
 
