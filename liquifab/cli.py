@@ -139,7 +139,7 @@ def _check(file: Path, all_errors: bool) -> None:
     console = Console()
     console.print(summary_table(project))
     distinct = len(project.distinct_specs())
-    tables = [name for name in ("solver", "printer", "rig", "assembly") if name in project.raw]
+    tables = [name for name in ("solver", "printer", "fixator", "rig", "assembly") if name in project.raw]
     console.print(f"{distinct} distinct brick shape(s) up to rotation; tables: {', '.join(tables) or 'none'} "
                   f"(defaults for the rest)", highlight=False)
     console.print(f"[green]ok[/green]: {file} is valid", highlight=False)

@@ -1,5 +1,5 @@
-"""Project files: one TOML file describing the bricks, and optional ``[solver]``, ``[printer]``, ``[rig]``,
-``[assembly]`` tables.
+"""Project files: one TOML file describing the bricks, and optional ``[solver]``, ``[printer]``, ``[fixator]``,
+``[rig]``, ``[assembly]`` tables.
 
     >>> project = loads_project('''
     ... [brick]
@@ -44,6 +44,7 @@ __all__ = [
 OPTIONAL_TABLES: dict[str, str] = {
     "solver": "solver.settings:SolverSettings",
     "printer": "fixators.profiles:PrinterConfig",
+    "fixator": "fixators.profiles:FixatorConfig",
     "rig": "firmware_cfg:RigConfig",
     "assembly": "assembly.config:AssemblyConfig",
 }
@@ -85,6 +86,7 @@ class Project:
     bricks: tuple[PlacedBrick, ...]
     solver: SolverSettings = field(default_factory=SolverSettings)
     printer: Any = None
+    fixator: Any = None
     rig: Any = None
     assembly: Any = None
     raw: dict = field(default_factory=dict, compare=False, repr=False)
@@ -190,7 +192,7 @@ def _build_project(raw: dict, source: str) -> Project:
         raise ProjectError(source, list(dict.fromkeys(messages)))  # a face = "all" ring repeats its problems
     solver = tables.get("solver") or SolverSettings()
     return Project(source=source, bricks=tuple(bricks), solver=solver, printer=tables.get("printer"),
-                   rig=tables.get("rig"), assembly=tables.get("assembly"), raw=raw)
+                   fixator=tables.get("fixator"), rig=tables.get("rig"), assembly=tables.get("assembly"), raw=raw)
 
 
 def _placed_bricks(entries: list, messages: list[str]) -> list[PlacedBrick]:
@@ -352,7 +354,7 @@ def dumps_project(project: Project) -> str:
     else:
         data["bricks"] = [_brick_table(b, with_position=True) for b in project.bricks]
     data["solver"] = _model_table(project.solver)
-    for name in ("printer", "rig", "assembly"):
+    for name in ("printer", "fixator", "rig", "assembly"):
         value = getattr(project, name)
         if value is not None:
             data[name] = _model_table(value)

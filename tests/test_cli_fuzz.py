@@ -22,7 +22,7 @@ ASSEMBLY = tomllib.loads((EXAMPLES / "small-assembly.toml").read_text())
 ASYMMETRIC = tomllib.loads((EXAMPLES / "asymmetric-brick.toml").read_text())
 
 keys = st.sampled_from(["brick", "bricks", "rings", "size", "volume", "face", "r_in", "r_out", "r", "center",
-                        "position", "name", "model", "solver", "printer", "rig", "assembly", "levels",
+                        "position", "name", "model", "solver", "printer", "fixator", "rig", "assembly", "levels",
                         "edge_margin", "x"]) | st.text(min_size=1, max_size=6)
 nasty_scalars = st.one_of(
     st.booleans(), st.integers(), st.integers(-(2**80), 2**80), st.floats(), st.just(float("nan")),

@@ -106,9 +106,9 @@ PROJECT_RULES = [
     ("# only a comment\n", "brick: required: a [brick] table or [[bricks]] tables (the project describes no brick)"),
     (REFERENCE_TOML.replace("[brick]\n", "[brick]\ncolour = 1\n"), "brick.colour: unknown key (not allowed here)"),
     (REFERENCE_TOML + "colour = 1\n", "brick.rings[0].colour: unknown key (not allowed here)"),
-    ("extras = 1\n" + REFERENCE_TOML, "extras: unknown key (allowed: brick, bricks, solver, printer, rig, assembly)"),
+    ("extras = 1\n" + REFERENCE_TOML, "extras: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)"),
     ('"odd key" = 1\n' + REFERENCE_TOML,
-     '"odd key": unknown key (allowed: brick, bricks, solver, printer, rig, assembly)'),
+     '"odd key": unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)'),
     (REFERENCE_TOML + "[[bricks]]\n", "bricks: give either one [brick] table or several [[bricks]], not both"),
     ("brick = 5\n", "brick: must be a table (got an integer)"),
     ("bricks = 5\n", "bricks: must be an array of tables ([[bricks]]) with at least one brick"),
@@ -175,7 +175,7 @@ def test_all_problems_are_collected_and_str_names_the_file():
         loads_project(text, source="proj.toml")
     error = info.value
     assert error.messages == [
-        "junk: unknown key (allowed: brick, bricks, solver, printer, rig, assembly)",
+        "junk: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)",
         "bricks[0].size: Input should be greater than 0",
     ]
     assert str(error).startswith("proj.toml: junk: unknown key")
@@ -227,7 +227,7 @@ def test_errors_inside_an_existing_table_module_are_not_hidden(monkeypatch, tmp_
 
 def test_optional_tables_absent_are_none():
     project = loads_project(REFERENCE_TOML)
-    assert (project.printer, project.rig, project.assembly) == (None, None, None)
+    assert (project.printer, project.fixator, project.rig, project.assembly) == (None, None, None, None)
     assert project.raw["brick"]["size"] == 80.0
     assert project.stem == "project" and project.base_dir.is_dir()
 
@@ -246,7 +246,7 @@ def test_examples_round_trip(name):
 
 def test_round_trip_with_every_optional_table():
     text = REFERENCE_TOML + "[solver]\nlevels = 2\n"
-    for table in ("printer", "rig", "assembly"):
+    for table in ("printer", "fixator", "rig", "assembly"):
         text += f"[{table}]\n"
     try:
         project = loads_project(text)
