@@ -309,3 +309,41 @@ def test_resolve_orders_and_detects_cycles():
     loop = {"a": Stage("a", "", ("b",), run), "b": Stage("b", "", ("a",), run)}
     with pytest.raises(StageError, match="requires itself"):
         stages.resolve(["a"], loop)
+
+
+def test_rig_tools_are_mounted_and_the_rig_stage_joins_them(fake_stages, project_file, tmp_path, monkeypatch):
+    import importlib.machinery
+    import types
+
+    import typer
+
+    rig_app = typer.Typer()
+
+    @rig_app.command()
+    def send(port: str) -> None:
+        typer.echo(f"sending to {port}")
+
+    @rig_app.command()
+    def simulate() -> None:
+        typer.echo("simulating")
+
+    module = types.ModuleType("liquifab.rig_cli")
+    module.__spec__ = importlib.machinery.ModuleSpec("liquifab.rig_cli", None)
+    module.app = rig_app
+    monkeypatch.setitem(sys.modules, "liquifab.rig_cli", module)
+    app = fake_stages(write_stage("rig"))
+    assert invoke("rig", "send", "/dev/null", app=app).stdout == "sending to /dev/null\n"
+    result = invoke("rig", "program", project_file, "-o", tmp_path / "out", app=app)
+    assert result.exit_code == 0, result.output
+    assert "rig.txt" in snapshot(tmp_path / "out")
+    assert invoke("rig", "--help", app=app).exit_code == 0
+
+
+def test_without_rig_tools_the_rig_stage_is_a_plain_command(fake_stages, project_file, tmp_path, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "liquifab.rig_cli" else real(name, *a))
+    app = fake_stages(write_stage("rig"))
+    result = invoke("rig", project_file, "-o", tmp_path / "out", app=app)
+    assert result.exit_code == 0, result.output
