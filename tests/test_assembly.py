@@ -61,7 +61,8 @@ def test_mirrored_rings_match_and_unmirrored_do_not():
     with pytest.raises(AssemblyError) as info:
         assembly.check_compatibility(_pair(a, b_bad))
     text = str(info.value)
-    assert "bricks 'a' (0,0,0) +x and 'b' (1,0,0) -x: ring +x#0 at (0.0, 5.0) r_in 20 r_out 25 has no match on the neighbour" in text
+    assert ("bricks 'a' (0,0,0) +x and 'b' (1,0,0) -x: ring +x#0 at (0.0, 5.0) r_in 20 r_out 25 "
+            "has no match on the neighbour") in text
     assert set(info.value.bricks) == {"a", "b"}
 
 
@@ -103,7 +104,8 @@ def test_disconnected_bricks_are_named():
     # touching without rings on either side is no attachment either
     pair = (Placement("top", (0, 0, 1), reference(faces=("+x", "-x", "+y", "-y", "+z"))),
             Placement("bottom", (0, 0, 0), reference(faces=("+x", "-x", "+y", "-y", "-z"))))
-    with pytest.raises(AssemblyError, match=r"bricks 'top' \(0,0,1\) -z and 'bottom' \(0,0,0\) \+z: not connected.*share no rings"):
+    expected = r"bricks 'top' \(0,0,1\) -z and 'bottom' \(0,0,0\) \+z: not connected.*share no rings"
+    with pytest.raises(AssemblyError, match=expected):
         assembly.check_compatibility(pair)
 
 

@@ -51,8 +51,8 @@ def test_collision_check_clear_and_colliding():
     assert bad.checked and not bad.ok
     assert [s.step for s in bad.steps if not s.overlaps] == [1]  # nothing cured at step 1
     for s in bad.steps[1:]:
-        assert s.overlap_volume > 0 and {o.brick for o in s.overlaps} <= {c.name for c in plan.steps[s.step - 1].cured_neighbours} | {
-            x.brick for x in plan.steps[: s.step - 1]}
+        earlier = {x.brick for x in plan.steps[: s.step - 1]}
+        assert s.overlap_volume > 0 and {o.brick for o in s.overlaps} <= earlier
     # the overlap volume is the real intersection: compare one with trimesh/manifold directly
     s2 = bad.steps[1]
     cured = plan.steps[0]
