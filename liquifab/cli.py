@@ -156,12 +156,19 @@ def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, option
 
     project = load_project(file)
     available = registry.available_stages()
-    wanted = list(available) if only is None else only
+    not_ready: dict[str, tuple[str, ...]] = {}
+    if only is None:  # everything that can run; a stage whose requirement is not in this version is skipped
+        not_ready = registry.missing_requirements(available)
+        wanted = [name for name in available if name not in not_ready]
+    else:
+        wanted = only
     selected = registry.resolve(wanted, available)
     console = Console()
     with staged_output(out) as staging:
         context = registry.Context(project=project, out_dir=staging, console=console, debug=debug, options=options)
-        reports = []
+        reports = [(name, registry.StageReport(skipped=True, message=f"requires {', '.join(gaps)}, "
+                                               f"which is not in this version"))
+                   for name, gaps in not_ready.items()]
         for name in selected:
             console.rule(f"[bold]{name}", style="dim")
             reports += registry.run_stages(context, [name], available)
@@ -175,7 +182,8 @@ def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, option
     table.add_column("status")
     table.add_column("files", overflow="fold")
     for name, report in reports:
-        table.add_row(name, "ok" if report.ok else f"[red]failed[/red]: {report.message}", ", ".join(report.files))
+        status = "skipped" if report.skipped else "ok" if report.ok else "[red]failed[/red]"
+        table.add_row(name, f"{status}: {report.message}" if report.message else status, ", ".join(report.files))
     table.add_row("summary", "ok", "project.toml, summary.json, summary.md")
     console.print(table)
     failed = [(name, report) for name, report in reports if not report.ok]

@@ -167,7 +167,8 @@ def summary_data(project: Any, reports: Sequence[tuple[str, Any]], files: Sequen
     stages = []
     for name, report in reports:
         stages.append({
-            "name": name, "ok": bool(report.ok), "message": report.message, "files": list(report.files),
+            "name": name, "ok": bool(report.ok), "skipped": bool(getattr(report, "skipped", False)),
+            "message": report.message, "files": list(report.files),
             "summary": _plain(dict(report.summary)),
         })
     return {
@@ -211,7 +212,7 @@ def render_summary_md(project: Any, reports: Sequence[tuple[str, Any]], files: S
     if not data["stages"]:
         out += ["No computing stage is available in this version: the project was validated and normalized.", ""]
     for stage in data["stages"]:
-        status = "ok" if stage["ok"] else "FAILED"
+        status = ("skipped" if stage["ok"] else "not run") if stage["skipped"] else "ok" if stage["ok"] else "FAILED"
         out += [f"### {stage['name']} — {status}", ""]
         if stage["message"]:
             out += [stage["message"], ""]

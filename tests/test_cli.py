@@ -119,17 +119,25 @@ def test_version():
     assert result.exit_code == 0 and result.stdout.startswith("liquifab ")
 
 
-def test_build_without_stages_writes_project_and_summary(project_file, tmp_path):
+def test_build_without_stages_writes_project_and_summary(fake_stages, project_file, tmp_path):
+    app = fake_stages()
     out = tmp_path / "out"
-    result = invoke("build", project_file, "-o", out)
+    result = invoke("build", project_file, "-o", out, app=app)
     assert result.exit_code == 0, result.output
     assert sorted(snapshot(out)) == ["project.toml", "summary.json", "summary.md"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] is True and summary["files"] == ["project.toml", "summary.json", "summary.md"]
     first = snapshot(out)
-    assert invoke("build", project_file, "-o", out).exit_code == 0
+    assert invoke("build", project_file, "-o", out, app=app).exit_code == 0
     assert snapshot(out) == first  # deterministic: no timestamps
     assert [p.name for p in tmp_path.iterdir() if "partial" in p.name] == []
+
+
+def test_build_with_the_real_registry(project_file, tmp_path):
+    """What `make demo` does, with whatever stages exist in this checkout."""
+    result = invoke("build", EXAMPLES / "reference-brick.toml", "-o", tmp_path / "out")
+    assert result.exit_code in (0, 1), result.output
+    assert {"project.toml", "summary.json", "summary.md"} <= set(snapshot(tmp_path / "out"))
 
 
 def test_build_of_an_invalid_project_writes_nothing(tmp_path):
@@ -187,8 +195,8 @@ def test_build_runs_every_stage_in_order(fake_stages, project_file, tmp_path):
     assert sorted(snapshot(out)) == ["fixator.txt", "project.toml", "solve.txt", "summary.json", "summary.md"]
     summary = json.loads((out / "summary.json").read_text())
     assert [s["name"] for s in summary["stages"]] == ["solve", "fixator"]
-    assert summary["stages"][0] == {"name": "solve", "ok": True, "message": "", "files": ["solve.txt"],
-                                    "summary": {"value": 1.5}}
+    assert summary["stages"][0] == {"name": "solve", "ok": True, "skipped": False, "message": "",
+                                    "files": ["solve.txt"], "summary": {"value": 1.5}}
 
 
 def test_stage_command_runs_its_requirements(fake_stages, project_file, tmp_path):
@@ -201,9 +209,23 @@ def test_stage_command_runs_its_requirements(fake_stages, project_file, tmp_path
     assert result.exit_code == 0 and "plan.txt" in snapshot(tmp_path / "only") and "solve.txt" not in snapshot(tmp_path / "only")
 
 
-def test_missing_requirement_is_a_user_error(fake_stages, project_file, tmp_path):
+def test_build_skips_a_stage_whose_requirement_is_not_in_this_version(fake_stages, project_file, tmp_path):
+    app = fake_stages(write_stage("fixator", requires=["solve"]), write_stage("plan", requires=["fixator"]),
+                      write_stage("rig"))
+    out = tmp_path / "out"
+    result = invoke("build", project_file, "-o", out, app=app)
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert [(s["name"], s["ok"], s["skipped"], s["message"]) for s in summary["stages"]] == [
+        ("fixator", True, True, "requires solve, which is not in this version"),
+        ("plan", True, True, "requires solve, which is not in this version"),
+        ("rig", True, False, "")]
+    assert "### fixator — skipped" in (out / "summary.md").read_text()
+
+
+def test_missing_requirement_of_an_asked_stage_is_a_user_error(fake_stages, project_file, tmp_path):
     app = fake_stages(write_stage("fixator", requires=["solve"]))
-    result = invoke("build", project_file, "-o", tmp_path / "out", app=app)
+    result = invoke("fixator", project_file, "-o", tmp_path / "out", app=app)
     assert result.exit_code == 1
     assert result.stderr == "error: stage solve is not available in this version (needed by fixator; available: fixator)\n"
 
@@ -245,7 +267,7 @@ def test_a_failed_result_is_written_marked_and_skips_dependents(fake_stages, pro
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] is False
     assert [(s["name"], s["ok"], s["message"]) for s in summary["stages"]] == [
-        ("solve", False, "did not converge"), ("fixator", False, "skipped: solve failed"), ("plan", True, "")]
+        ("solve", False, "did not converge"), ("fixator", False, "not run: solve failed"), ("plan", True, "")]
     assert "fixator.txt" not in snapshot(out)
 
 

@@ -5,8 +5,8 @@ its files into ``context.out_dir`` (the staging folder of the run) and returns a
 them (paths relative to ``out_dir``) with the key numbers for ``summary.md``. A user error (bad input, a
 target that cannot be met) raises :class:`StageError`: the run stops and nothing is written. A result that
 is complete but failed (e.g. a solve that did not converge) returns ``ok=False`` with a ``message``: its files
-are still written and marked failed in the summary, stages that require it are skipped, and the command
-exits with 1.
+are still written and marked failed in the summary, stages that require it are not run, and the command
+exits with 1. ``build`` skips (``skipped=True``, exit 0) a stage whose requirement is not in this version.
 
 Stages share ``context.cache`` (e.g. solutions keyed by canonical spec) and can read the reports of the
 stages before them in ``context.reports``. Modules are imported only when needed; a module that does not
@@ -24,7 +24,7 @@ from typing import Any
 
 __all__ = [
     "STAGE_HELP", "STAGE_ORDER", "Context", "Stage", "StageError", "StageReport", "available_stages",
-    "existing_stage_names", "load_stage", "resolve", "run_stages",
+    "existing_stage_names", "load_stage", "missing_requirements", "resolve", "run_stages",
 ]
 
 STAGE_ORDER: tuple[str, ...] = ("solve", "fixator", "plan", "rig")
@@ -51,6 +51,8 @@ class StageReport:
     summary: dict[str, object] = field(default_factory=dict)
     ok: bool = True
     message: str = ""
+    skipped: bool = False
+    """Set by the registry for a stage that did not run (a requirement failed or is not in this version)."""
 
 
 @dataclass
@@ -133,6 +135,27 @@ def resolve(wanted: Iterable[str], stages: dict[str, Stage]) -> list[str]:
     return sorted(needed, key=order.index)
 
 
+def missing_requirements(stages: dict[str, Stage]) -> dict[str, tuple[str, ...]]:
+    """Stages that cannot run because something they need (directly or not) is not in this version."""
+    missing: dict[str, tuple[str, ...]] = {}
+
+    def lacking(name: str, chain: tuple[str, ...]) -> tuple[str, ...]:
+        if name not in stages:
+            return (name,)
+        if name in chain:
+            return ()
+        found: list[str] = []
+        for required in stages[name].requires:
+            found += [m for m in lacking(required, (*chain, name)) if m not in found]
+        return tuple(found)
+
+    for name in stages:
+        gaps = lacking(name, ())
+        if gaps:
+            missing[name] = gaps
+    return missing
+
+
 def run_stages(context: Context, names: Iterable[str], stages: dict[str, Stage]) -> list[tuple[str, StageReport]]:
     """Run ``names`` (already resolved, in order). A stage whose requirement failed is skipped (ok=False)."""
     done: list[tuple[str, StageReport]] = []
@@ -140,7 +163,7 @@ def run_stages(context: Context, names: Iterable[str], stages: dict[str, Stage])
         stage = stages[name]
         failed = [r for r in stage.requires if r in context.reports and not context.reports[r].ok]
         if failed:
-            report = StageReport(ok=False, message=f"skipped: {', '.join(failed)} failed")
+            report = StageReport(ok=False, skipped=True, message=f"not run: {', '.join(failed)} failed")
         else:
             report = stage.run(context)
             if not isinstance(report, StageReport):
