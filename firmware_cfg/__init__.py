@@ -32,7 +32,9 @@ from .program import (
     program_gcode,
 )
 from .report import OUTPUT_NAMES, run_sheet, write_outputs
+from .sender import Journal, SendReport, Sender, send_file
 from .settings import FirmwareSettings, PumpSettings, firmware_settings, klipper_fragment, marlin_preamble
+from .simulator import Faults, RigServer, SimulatedRig
 from .tank import TankMix, solution_density, tank_mix
 
 __all__ = [
@@ -41,5 +43,6 @@ __all__ = [
     "preset_table", "validation_messages", "RigError", "SenderError", "BrickProcessInput", "Command",
     "CurePlan", "DispensePlan", "ProcessProgram", "StepPlan", "plan_program", "program_gcode", "OUTPUT_NAMES",
     "run_sheet", "write_outputs", "FirmwareSettings", "PumpSettings", "firmware_settings", "klipper_fragment",
-    "marlin_preamble", "TankMix", "solution_density", "tank_mix",
+    "marlin_preamble", "TankMix", "solution_density", "tank_mix", "Journal", "SendReport", "Sender",
+    "send_file", "Faults", "RigServer", "SimulatedRig",
 ]

@@ -123,10 +123,8 @@ def test_refills_are_planned_for_a_volume_larger_than_the_syringe():
     assert prog.steps[0].polymer.refills == 2
     assert prog.dispensed_steps()[0] == round(150000.0 / (math.pi * 29.0**2 / 4) * 1600)
     # the plunger never leaves [0, stroke]
-    pos, tool = 0, None
+    pos = 0
     for c in prog.commands:
-        if c.kind == "tool":
-            tool = c.tool
         if c.steps and c.tool == 0:
             pos += c.steps
             assert 0 <= pos <= 100 * 1600
