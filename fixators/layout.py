@@ -1,0 +1,273 @@
+"""Dimensions and placement decisions of the fixture, without CAD: ring sections, port assignment, screw angles,
+arms. Everything that can be wrong with a spec is found here and raised as :class:`FixatorError`.
+
+Geometry of a ring in its local frame (x = u, y = v, z = outward normal, the face plane at z = 0)::
+
+    z
+    ^        tab (screws, fitting)       top  z = c + s + f
+    |   r_b |=========================|
+    |       |  spigot (in panel hole) |   panel layer  c .. c + s
+    |       |______________      R_s  |
+    |   r_b |  tube       | r_out - a      flange/spigot bottom z = c >= margin
+    |       \\__wetted___/   knife lip k (back-taper 30°: edge angle 60°)
+    +--------r_in------r_out---------------> r         (liquid below z = 0)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from bricks import BrickSpec, Face, RingGeometry
+from fixators.errors import FixatorError
+from fixators.profiles import FixatorConfig, PrinterSettings, fastener_table, oring_table
+
+KNIFE_HEIGHT_MM = 0.6
+KNIFE_ANGLE_DEG = 30.0  # back-taper from the normal; edge (wedge) angle 90° − 30° = 60°
+SPIGOT_WALL_MM = 3.0
+PRIORITY = {"x": 0, "y": 1, "z": 2}  # panels of higher priority overlap the corner bars
+
+
+def axis_name(face: Face) -> str:
+    return face.value[1]
+
+
+@dataclass(frozen=True)
+class RingLayout:
+    index: int  # index into spec.rings
+    geo: RingGeometry
+    uv: tuple[float, float]
+    r_in: float
+    r_out: float
+    knife_h: float
+    knife_a: float
+    c: float  # spigot bottom height (flange above the face plane)
+    s: float  # panel thickness
+    f: float  # flange (tab) thickness
+    r_bore: float
+    r_tube: float
+    r_spigot: float
+    r_hole: float  # panel hole radius
+    r_screw: float
+    r_collar: float
+    screw_angles: tuple[float, ...]
+    tab_half_width: float
+    inlet: bool = False
+    boss_angle: float | None = None
+    r_boss: float = 0.0
+    plug: str | None = None  # "sealing", "inflation", "sealing+inflation"
+
+    @property
+    def label(self) -> str:
+        return self.geo.label
+
+    @property
+    def height(self) -> float:
+        return self.c + self.s + self.f
+
+    @property
+    def r_mid(self) -> float:
+        return 0.5 * (self.r_in + self.r_out)
+
+
+@dataclass(frozen=True)
+class Layout:
+    spec: BrickSpec
+    printer: PrinterSettings
+    config: FixatorConfig
+    rings: tuple[RingLayout, ...]
+    panel_faces: tuple[Face, ...]
+    held_faces: tuple[Face, ...]
+    c: float
+    s: float
+    pin_zone: float
+    fastener: dict[str, float]
+    oring: dict
+    ports: dict[str, str]
+    joints: tuple[tuple[Face, Face, float], ...]  # (higher, lower, position along the shared edge)
+    arms: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+    @property
+    def half(self) -> float:
+        return self.spec.size / 2.0
+
+    def ring(self, label: str) -> RingLayout:
+        for r in self.rings:
+            if r.label == label:
+                return r
+        raise KeyError(label)
+
+    def extent(self, face: Face, other_axis: str) -> float:
+        """In-plane extent of ``face``'s panel along ``other_axis`` (from the cube centre)."""
+        higher = PRIORITY[axis_name(face)] > PRIORITY[other_axis]
+        return self.half + self.c + (self.s if higher else 0.0)
+
+
+def _angle_ok(points: list[tuple[float, float]], bound: float, others: list[tuple[tuple[float, float], float]]) -> float:
+    """Least slack of ``points`` against the square bound and the keep-out discs ``others`` (negative: violated)."""
+    slack = math.inf
+    for p in points:
+        slack = min(slack, bound - abs(p[0]), bound - abs(p[1]))
+        for centre, keep in others:
+            slack = min(slack, math.dist(p, centre) - keep)
+    return slack
+
+
+def _choose_angles(center, radius, count, bound, others, avoid: tuple[float, ...] = (), avoid_gap: float = 0.0):
+    best = None
+    for step in range(72):
+        theta0 = step * 5.0
+        angles = tuple((theta0 + k * 360.0 / count) % 360.0 for k in range(count))
+        if any(min(abs(a - b) % 360.0, 360.0 - abs(a - b) % 360.0) < avoid_gap for a in angles for b in avoid):
+            continue
+        pts = [(center[0] + radius * math.cos(math.radians(a)), center[1] + radius * math.sin(math.radians(a))) for a in angles]
+        slack = _angle_ok(pts, bound, others)
+        if best is None or slack > best[0] + 1e-9:
+            best = (slack, angles)
+    return best
+
+
+def _resolve_label(field_name: str, label: str | None, held: list[RingGeometry], all_labels: list[str]) -> str | None:
+    if label is None:
+        return None
+    if label not in all_labels:
+        faces = sorted({lab.split("#")[0] for lab in all_labels})
+        raise FixatorError(f"fixator.{field_name}: no ring {label!r} on this brick (rings: {', '.join(all_labels)}; "
+                           f"faces with rings: {', '.join(faces)})")
+    if label not in [g.label for g in held]:
+        raise FixatorError(f"fixator.{field_name}: ring {label!r} is on a face the fixator does not hold "
+                           f"(held rings: {', '.join(g.label for g in held)})")
+    return label
+
+
+def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces=None) -> Layout:
+    if spec.model != "shell":
+        raise FixatorError("fixator: the fixator holds shell-model rings (r_in, r_out); this brick uses the sheet model")
+    geos = list(spec.ring_geometries())
+    all_labels = [g.label for g in geos]
+    if held_faces is None:
+        held = tuple(spec.faces_with_rings)
+    else:
+        held = tuple(Face(f) for f in held_faces)
+        for f in held:
+            if not spec.rings_on(f):
+                raise FixatorError(f"fixator.held_faces: face {f.value} carries no ring "
+                                   f"(faces with rings: {', '.join(x.value for x in spec.faces_with_rings)})")
+        held = tuple(f for f in Face if f in held)
+    if not held:
+        raise FixatorError("fixator.held_faces: at least one face with rings must be held")
+    held_geos = [g for g in geos if g.face in held]
+    fastener = fastener_table()[config.fastener]
+    oring = oring_table()[config.oring_cord_mm]
+    margin = config.clearance_margin_mm
+    wall = printer.min_wall_mm
+    clr = printer.clearance_mm
+    c = max(margin + 0.5, KNIFE_HEIGHT_MM + wall, 2.0)
+    s = config.panel_thickness_mm
+    f = config.flange_thickness_mm
+    a = KNIFE_HEIGHT_MM * math.tan(math.radians(KNIFE_ANGLE_DEG))
+    pin_zone = config.pin_zone_mm if config.pin_zone_mm is not None else c * math.sqrt(2.0) + 0.5
+    half = spec.size / 2.0
+    if s < fastener["insert_hole_mm"] + 2 * wall:
+        raise FixatorError(f"fixator.panel_thickness_mm: {s:g} mm cannot hold {config.fastener} inserts; must be ≥ "
+                           f"{fastener['insert_hole_mm'] + 2 * wall:g} mm (insert hole + 2 × min wall)")
+    if config.rim_width_mm < fastener["insert_length_mm"] + wall:
+        raise FixatorError(f"fixator.rim_width_mm: {config.rim_width_mm:g} mm is shorter than a {config.fastener} insert; "
+                           f"must be ≥ {fastener['insert_length_mm'] + wall:g} mm")
+
+    # Port assignment.
+    inlet = _resolve_label("inlet_ring", config.inlet_ring, held_geos, all_labels) or held_geos[0].label
+    illum = _resolve_label("illumination_ring", config.illumination_ring, held_geos, all_labels)
+    if illum is None:
+        candidates = sorted(held_geos, key=lambda g: (-g.r_in, g.label == inlet))
+        illum = candidates[0].label
+    by_label = {g.label: g for g in geos}
+    g_ill = by_label[illum]
+    uv_limit = 2.0 * (g_ill.r_in - clr)
+    if config.uv_source_diameter_mm > uv_limit:
+        raise FixatorError(f"fixator.uv_source_diameter_mm: {config.uv_source_diameter_mm:g} mm does not pass the opening of "
+                           f"ring {illum} (r_in {g_ill.r_in:g} mm); must be ≤ {uv_limit:g} mm (2 × (r_in − clearance))")
+    infl = _resolve_label("inflation_ring", config.inflation_ring, held_geos, all_labels)
+    if infl is None:
+        opposite = [g for g in held_geos if g.face == g_ill.face.opposite]
+        others = [g for g in held_geos if g.label != illum]
+        infl = (opposite or others or [g_ill])[0].label
+    ports = {"inlet": inlet, "illumination": illum, "inflation": infl}
+
+    # Inlet channel fits the inlet ring's annulus.
+    g_in = by_label[inlet]
+    d_in = config.inlet_channel_diameter_mm
+    tube = (g_in.r_out - g_in.r_in) - 2 * a
+    if tube < d_in + 2 * wall:
+        raise FixatorError(f"fixator.inlet_ring: ring {inlet} is {g_in.r_out - g_in.r_in:g} mm wide; the inlet channel "
+                           f"({d_in:g} mm) with {wall:g} mm walls needs a ring ≥ {d_in + 2 * wall + 2 * a:.2f} mm wide "
+                           f"(choose a wider ring or a smaller fixator.inlet_channel_diameter_mm)")
+
+    rings: list[RingLayout] = []
+    insert_r = fastener["insert_hole_mm"] / 2.0
+    head_r = fastener["head_diameter_mm"] / 2.0
+    boss_r = 4.0 if config.fitting == "luer-lock" else max(config.hose_inner_diameter_mm, d_in + 2 * wall) / 2 + 0.6
+    for g in held_geos:
+        index = all_labels.index(g.label)
+        ring = spec.rings[index]
+        r_spigot = g.r_out + SPIGOT_WALL_MM
+        r_hole = r_spigot + clr
+        r_screw = r_hole + insert_r + max(wall, 1.5)
+        r_collar = r_screw + insert_r + max(wall, 2.0)
+        uv = ring.center
+        reach = max(abs(uv[0]), abs(uv[1])) + g.r_out
+        limit = half + c - wall - SPIGOT_WALL_MM - clr
+        if reach > limit + 1e-9:
+            raise FixatorError(
+                f"rings[{index}].center: ring {g.label} reaches {reach:g} mm from its face centre; the fixator can hold a "
+                f"ring reaching ≤ {limit:g} mm (size/2 + {c:g} − seat wall {SPIGOT_WALL_MM:g} − min wall {wall:g} − "
+                f"clearance {clr:g}), i.e. ≥ {half - limit:g} mm from the cube edge")
+        same_face = [(o, spec.rings[all_labels.index(o.label)].center) for o in held_geos if o.face == g.face and o is not g]
+        for o, ouv in same_face:
+            need = r_hole + o.r_out + SPIGOT_WALL_MM + clr + wall
+            if math.dist(uv, ouv) < need - 1e-9:
+                raise FixatorError(
+                    f"rings[{index}].center: ring {g.label} is {math.dist(uv, ouv):g} mm from ring {o.label}; the fixator "
+                    f"needs ≥ {need:g} mm between the centres (two seat holes and a {wall:g} mm web)")
+        bound = half + c - insert_r - wall
+        keepouts = [(ouv, o.r_out + SPIGOT_WALL_MM + clr + max(head_r, insert_r) + 0.5) for o, ouv in same_face]
+        is_inlet = g.label == inlet
+        boss_angle = None
+        r_boss = 0.0
+        avoid: tuple[float, ...] = ()
+        if is_inlet:
+            r_boss = g.r_in + a + 4.0 + boss_r
+            choice = _choose_angles(uv, r_boss, 1, half + c - boss_r, [(ouv, k - 0.5 + boss_r - max(head_r, insert_r))
+                                                                     for (ouv, k) in keepouts])
+            boss_angle = choice[1][0]
+            avoid = (boss_angle,)
+        gap = math.degrees(2 * math.asin(min(1.0, (boss_r + head_r + 1.0) / (2 * r_screw)))) if is_inlet else 0.0
+        best = None
+        for count in (3, 2):
+            choice = _choose_angles(uv, r_screw, count, bound, keepouts, avoid, gap)
+            if choice is not None and choice[0] >= 0:
+                best = choice
+                break
+        if best is None:
+            raise FixatorError(
+                f"rings[{index}].center: ring {g.label} is too close to the cube edge or to another ring for its "
+                f"{config.fastener} screws (need {r_screw + insert_r + wall:g} mm around the centre inside the panel)")
+        rings.append(RingLayout(
+            index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=s, f=f,
+            r_bore=g.r_in + a, r_tube=g.r_out - a, r_spigot=r_spigot, r_hole=r_hole, r_screw=r_screw, r_collar=r_collar,
+            screw_angles=best[1], tab_half_width=head_r + 1.0, inlet=is_inlet, boss_angle=boss_angle, r_boss=r_boss,
+            plug=("sealing+inflation" if g.label == illum == infl else "sealing" if g.label == illum
+                  else "inflation" if g.label == infl else None)))
+
+    # Panels: every face except those whose rings are not held (a cured neighbour sits there).
+    panel_faces = tuple(face for face in Face if face in held or not spec.rings_on(face))
+    joints = []
+    for i, fa in enumerate(panel_faces):
+        for fb in panel_faces[i + 1:]:
+            if axis_name(fa) == axis_name(fb):
+                continue
+            hi, lo = (fa, fb) if PRIORITY[axis_name(fa)] > PRIORITY[axis_name(fb)] else (fb, fa)
+            for t in (-0.3, 0.3):
+                joints.append((hi, lo, t * spec.size))
+    return Layout(spec=spec, printer=printer, config=config, rings=tuple(rings), panel_faces=panel_faces, held_faces=held,
+                  c=c, s=s, pin_zone=pin_zone, fastener=fastener, oring=oring, ports=ports, joints=tuple(joints))

@@ -1,0 +1,96 @@
+"""The fixator's result types: parts, check results, bill-of-materials rows."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class FixatorPart:
+    """One part of the fixture. ``solid`` is a build123d Part in the brick frame (mm); ``mesh`` its watertight
+    tessellation (trimesh). ``printed`` is False for reference bodies (the liquid)."""
+
+    name: str
+    material: str
+    color: tuple[float, float, float]
+    printed: bool
+    solid: Any
+    mesh: Any
+    role: str = ""
+    ring: str | None = None
+
+
+@dataclass(frozen=True)
+class PartCheck:
+    """Checks of one printed part."""
+
+    name: str
+    valid_solid: bool
+    watertight: bool
+    wall_min_mm: float
+    wall_min_where: tuple[float, float, float]
+    wall_ok: bool
+    bbox_mm: tuple[tuple[float, float, float], tuple[float, float, float]]
+    size_mm: tuple[float, float, float]
+    fits_build_volume: bool
+    clearance_min_mm: float
+    clearance_where: tuple[float, float, float]
+    volume_mm3: float
+
+
+@dataclass(frozen=True)
+class FixatorChecks:
+    """Every check of a fixator; ``ok`` is True when ``problems`` is empty."""
+
+    clearance_margin_mm: float
+    clearance_min_mm: float
+    clearance_where: tuple[float, float, float]
+    clearance_part: str
+    clearance_ok: bool
+    min_wall_mm: float
+    wall_min_mm: dict[str, float]
+    bbox: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]]
+    fits_build_volume: dict[str, bool]
+    parts: tuple[PartCheck, ...]
+    uv_clear_radius_mm: float
+    uv_ok: bool
+    interference_mm3: float
+    problems: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+@dataclass(frozen=True)
+class BomRow:
+    """One line of the bill of materials."""
+
+    part: str
+    kind: str
+    material: str
+    quantity: int
+    notes: str = ""
+
+
+@dataclass(frozen=True)
+class Fixator:
+    """The fixture of one brick: parts (printed and reference), checks, bill of materials, port assignment."""
+
+    parts: tuple[FixatorPart, ...]
+    checks: FixatorChecks
+    bom: tuple[BomRow, ...]
+    ports: dict[str, str] = field(default_factory=dict)
+    settings: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def printed_parts(self) -> tuple[FixatorPart, ...]:
+        return tuple(p for p in self.parts if p.printed)
+
+    def part(self, name: str) -> FixatorPart:
+        for p in self.parts:
+            if p.name == name:
+                return p
+        raise KeyError(name)
