@@ -47,14 +47,8 @@ def _fixator_builder(project, console):
         build = fixators.build_fixator
     except (ImportError, AttributeError) as error:
         return None, f"fixators not available ({error})"
-    printer = getattr(project, "printer", None)
-    printer = printer.settings() if hasattr(printer, "settings") else printer
-    config = getattr(project, "fixator", None)
-    if printer is None or config is None:
-        from fixators.profiles import FixatorConfig, PrinterConfig
-
-        printer = printer if printer is not None else PrinterConfig().settings()
-        config = config if config is not None else FixatorConfig()
+    printer = getattr(project, "printer", None)   # PrinterConfig or None (the fixator's defaults)
+    config = getattr(project, "fixator", None)    # FixatorConfig or None
     built: dict[str, list] = {}
 
     def builder(placement, solution, held_faces):
@@ -97,11 +91,12 @@ def run(context: Context) -> StageReport:
     except Exception as error:  # a fixator that cannot be built for a step: say so, do not pretend
         if builder is None:
             raise
-        why = f"fixator builder failed: {error}"
-        collisions = assembly.check_step_collisions(plan, placements, solutions, None)
-    if builder is None or not collisions.checked:
-        collisions = type(collisions)(False, collisions.steps, collisions.tolerance_mm3,
-                                      f"{collisions.message}{'; ' + why if why else ''}")
+        unchecked = assembly.check_step_collisions(plan, placements, solutions, None)
+        collisions = type(unchecked)(False, unchecked.steps, unchecked.tolerance_mm3,
+                                     f"not checked: the fixator builder failed ({type(error).__name__}: {error})")
+        builder = None
+    if builder is None and why:
+        collisions = type(collisions)(False, collisions.steps, collisions.tolerance_mm3, f"{collisions.message}; {why}")
     fixator_meshes = getattr(builder, "built", None) if config.include_fixators_in_step else None
     files = assembly.write_outputs(context.out_dir, plan, placements, solutions or None, fixator_meshes,
                                    collisions=collisions, picture=config.picture, step_file=bool(solutions))
