@@ -15,10 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from assembly.planner import Plan
 from bricks.faces import Face
 from solver.result import SolveResult
-
-from assembly.planner import Plan
 
 
 @dataclass(frozen=True)

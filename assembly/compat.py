@@ -12,10 +12,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from assembly.errors import AssemblyError
 from bricks.faces import Face
 from bricks.spec import BrickSpec
-
-from assembly.errors import AssemblyError
 
 Position = tuple[int, int, int]
 POSITIVE_FACES = (Face.PX, Face.PY, Face.PZ)

@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bricks.units import mm3_to_ml
-
 from assembly.collisions import CollisionReport, solution_for
 from assembly.compat import fmt_pos
 from assembly.planner import Plan
+from bricks.units import mm3_to_ml
 
 STEP_TIMESTAMP = "2000-01-01T00:00:00"
 """Fixed STEP header time stamp, so identical input gives a byte-identical file."""
@@ -118,7 +117,12 @@ def coarse(vertices: np.ndarray, faces: np.ndarray, max_triangles: int) -> tuple
 def mesh_shape(vertices: np.ndarray, faces: np.ndarray):
     """An OCP solid of planar triangles with shared vertices and edges (built directly: no sewing, fast)."""
     from OCP.BRep import BRep_Builder
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeVertex, BRepBuilderAPI_MakeWire
+    from OCP.BRepBuilderAPI import (
+        BRepBuilderAPI_MakeEdge,
+        BRepBuilderAPI_MakeFace,
+        BRepBuilderAPI_MakeVertex,
+        BRepBuilderAPI_MakeWire,
+    )
     from OCP.gp import gp_Pnt
     from OCP.TopoDS import TopoDS_Shell, TopoDS_Solid
 

@@ -31,13 +31,12 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from bricks.faces import Face
-from bricks.rotations import IDENTITY, ROTATIONS, CubeRotation
-from bricks.spec import BrickSpec
-
 from assembly.compat import OFFSETS, Lattice, check_compatibility, fmt_pos, who
 from assembly.config import PortPreferences
 from assembly.errors import AssemblyError
+from bricks.faces import Face
+from bricks.rotations import IDENTITY, ROTATIONS, CubeRotation
+from bricks.spec import BrickSpec
 
 Position = tuple[int, int, int]
 
