@@ -32,7 +32,7 @@ from .program import (
     program_gcode,
 )
 from .report import OUTPUT_NAMES, run_sheet, write_outputs
-from .sender import Journal, SendReport, Sender, send_file
+from .sender import Journal, Sender, SendReport, send_file
 from .settings import FirmwareSettings, PumpSettings, firmware_settings, klipper_fragment, marlin_preamble
 from .simulator import Faults, RigServer, SimulatedRig
 from .tank import TankMix, solution_density, tank_mix
