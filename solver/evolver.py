@@ -5,9 +5,13 @@
 ``evolver`` in batch mode with a refine/relax schedule and reads the final surface back::
 
     >>> from solver.evolver import available, run_evolver        # doctest: +SKIP
-    >>> res = run_evolver(problem, refine_levels=2)               # doctest: +SKIP
+    >>> from tests._problems import liquid_bridge                 # doctest: +SKIP
+    >>> res = run_evolver(liquid_bridge(), refine_levels=3)       # doctest: +SKIP
     >>> res.area, res.pressure, res.converged, res.seconds        # doctest: +SKIP
-    (13.9316..., 1.1685..., True, 1.9)
+    (13.93244..., 1.16878..., True, 8.1)
+
+(reference 13.931751 and 1.168541: errors 5e-5 and 2e-4 at 27648 facets; ``res.area_extrapolated``
+13.9317499).
 
 Datafile mapping (``write_datafile``)
 -------------------------------------
@@ -21,10 +25,11 @@ Datafile mapping (``write_datafile``)
   vertices all lie on that plane, carry it (a straight edge or flat facet between points of a plane lies
   in it, so refined vertices stay exact);
 * OUTER/INNER facets: tension 1; WETTED/CLOSURE facets: ``tension 0`` and ``fixed`` with their vertices and
-  edges fixed — except a tension-0 facet whose three vertices lie on one sliding plane and are not all
-  fixed (a closure cap on a plane whose rim moves): that facet is ``tension 0`` on the plane's
-  constraint, *not* fixed, so its vertices follow the contact line while the cap still closes the volume
-  (a flat cap contributes ``(n·p)·(signed area)/3`` to the volume whatever its interior triangulation);
+  edges fixed — except a tension-0 facet that lies on one sliding plane k with a vertex of plane k free to
+  move (a closure cap on a plane whose rim moves; a fixed centre without a plane of its own counts if it
+  lies on k): that facet is ``tension 0`` on constraint k, *not* fixed, its plane-less vertices get the
+  constraint too, so its vertices follow the contact line while the cap still closes the volume (a flat
+  cap contributes ``(n·p)·(signed area)/3`` to the volume whatever its interior triangulation);
 * every facet keeps the Problem's orientation and gets an extra attribute ``flabel`` (the face label),
   which Evolver copies to the facets it creates on refinement;
 * ``problem.volume`` not None → ``bodies: 1 <all facets, positive> volume V``; the body's ``pressure`` is the
@@ -35,7 +40,9 @@ lets it slide on a plane; a Problem that relies on that combination is not repro
 
 Schedule (``run_evolver``): at each level ``iterations_per_level`` gradient steps ``g`` around vertex
 averaging ``V`` and equiangulation ``u``, then ``hessian_seek`` steps until the relative energy change is
-below ``energy_tolerance`` (or ``g`` steps if ``use_hessian=False``), then ``r``. The run stops early when the
+below ``energy_tolerance`` (or ``g 10`` blocks if ``use_hessian=False``), then two ``g`` steps whose change
+must be below it too (a stalled Newton step changes nothing), then ``r``. ``hessian_normal off``: Evolver's
+default Newton moves vertices along the normal only and stops short of the discrete minimum. The run stops early when the
 estimated discretisation error of the area, ``|A_k - A_(k-1)| / 3 / A_k`` (O(h²) convergence, h halved
 per level), is below ``area_tolerance``. Units are the Problem's (mm for bricks).
 """
@@ -84,7 +91,8 @@ class EvolverResult:
     ``area`` is the total free-surface area (sum over tension-1 facets = Evolver's total energy),
     ``pressure`` the volume Lagrange multiplier Δp (None without a volume constraint; H = Δp / 2 with γ = 1),
     ``levels`` one dict per refinement level (``level, facets, vertices, area, volume, pressure,
-    energy_change, steps, clock``), ``seconds`` the wall time of the evolver process (start-up, datafile
+    energy_change`` (last Newton/g step), ``gradient_step_change`` (over two trailing ``g`` steps),
+    ``steps, clock, newton``), ``seconds`` the wall time of the evolver process (start-up, datafile
     parsing and output included), ``clock`` Evolver's own elapsed-time counter at the end.
     """
 
@@ -147,14 +155,29 @@ def _circle_edges(F: np.ndarray, labels: np.ndarray, vertex_circle: np.ndarray, 
     return np.where(along, c0, -1)
 
 
-def _sliding_facets(problem: Problem) -> np.ndarray:
-    """Tension-0 facets that lie on one sliding plane and have a vertex free to move: constraint-bound caps."""
-    F = problem.faces
-    plane = problem.vertex_plane[F]
-    on_one = (plane[:, 0] >= 0) & (plane[:, 0] == plane[:, 1]) & (plane[:, 0] == plane[:, 2])
+def _sliding_facets(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Tension-0 facets that are caps on a sliding plane, and the plane of each (-1 for the others).
+
+    A tension-0 facet slides on plane k when its vertices carry no plane but k, all three lie on plane k
+    (a fixed cap centre with no plane of its own counts), and one of them with plane k is free to move.
+    """
+    F = np.asarray(problem.faces, int)
+    V = np.asarray(problem.vertices, float)
+    vp = np.asarray(problem.vertex_plane, int)[F]
+    k = vp.max(axis=1)
+    one = (k >= 0) & ((vp == k[:, None]) | (vp < 0)).all(axis=1)
     zero = np.isin(problem.face_labels, ZERO_TENSION_LABELS)
-    moving = ~problem.fixed[F].all(axis=1)
-    return zero & on_one & moving
+    moving = ((vp == k[:, None]) & ~np.asarray(problem.fixed, bool)[F]).any(axis=1)
+    cand = zero & one & moving
+    on = np.zeros(len(F), bool)
+    scale = max(1.0, float(np.abs(V).max())) if len(V) else 1.0
+    for f in np.flatnonzero(cand):
+        plane = problem.planes[k[f]]
+        n = np.asarray(plane.normal, float)
+        n = n / np.linalg.norm(n)
+        on[f] = bool(np.all(np.abs((V[F[f]] - np.asarray(plane.point, float)) @ n) <= 1e-9 * scale))
+    sliding = cand & on
+    return sliding, np.where(sliding, k, -1)
 
 
 def _datafile_layout(problem: Problem):
@@ -163,7 +186,7 @@ def _datafile_layout(problem: Problem):
     labels = np.asarray(problem.face_labels, int)
     n = len(problem.vertices)
     zero = np.isin(labels, ZERO_TENSION_LABELS)
-    sliding = _sliding_facets(problem)
+    sliding, sliding_plane = _sliding_facets(problem)
     fixed_facet = zero & ~sliding
 
     vfixed = np.asarray(problem.fixed, bool).copy()
@@ -178,7 +201,9 @@ def _datafile_layout(problem: Problem):
         efixed[FE[fixed_facet, k]] = True
     efixed |= ecircle >= 0
     efixed |= (count == 1) & vfixed[E].all(axis=1)
-    vplane = np.asarray(problem.vertex_plane, int)
+    vplane = np.asarray(problem.vertex_plane, int).copy()
+    for f in np.flatnonzero(sliding):  # a cap's plane-less (fixed) vertices lie on its plane: constrain them too
+        vplane[F[f][vplane[F[f]] < 0]] = sliding_plane[f]
     eplane = np.where((vplane[E[:, 0]] >= 0) & (vplane[E[:, 0]] == vplane[E[:, 1]]) & (ecircle < 0), vplane[E[:, 0]], -1)
     fplane = np.where((vplane[F[:, 0]] >= 0) & (vplane[F[:, 0]] == vplane[F[:, 1]]) & (vplane[F[:, 0]] == vplane[F[:, 2]]),
                       vplane[F[:, 0]], -1)
@@ -302,18 +327,19 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
         "lqf_old := 0",
         "lqf_gold := 0",
         "lqf_gchange := 0",
+        "lqf_newton := 0",
         "lqf_relax := {",
         "  lqf_steps := 0;",
         f"  if {iterations_per_level} > 0 then {{ g {g_half}; {tidy} g {g_rest}; }};",
         "  lqf_old := total_energy + 1e30;",
         "  lqf_change := 1e30;",
     ]
-    step = "hessian_seek" if use_hessian else "g 10"
+    lines += [f"  lqf_newton := {1 if use_hessian else 0};"]
     if use_hessian or iterations_per_level > 0:
         lines += [
             f"  while lqf_steps < {max_hessian_steps} and lqf_change > lqf_tol * abs(total_energy) do {{",
             "    lqf_old := total_energy;",
-            f"    {step};",
+            "    if lqf_newton then hessian_seek else g 10;",
             "    lqf_change := abs(lqf_old - total_energy);",
             "    lqf_steps += 1;",
             "  };",
@@ -331,8 +357,9 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
     ]
     lines += [
         "lqf_report := {",
-        f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g %.17g\\n", lqf_level, facet_count, '
-        f"vertex_count, total_energy, {vol}, {press}, lqf_change, lqf_steps, clock, lqf_gchange;",
+        f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g %.17g %d\\n", lqf_level, '
+        f"facet_count, vertex_count, total_energy, {vol}, {press}, lqf_change, lqf_steps, clock, lqf_gchange, "
+        "lqf_newton;",
         "}",
     ]
     for level in range(refine_levels + 1):
@@ -370,7 +397,8 @@ def _parse(stdout: str):
         if kind == "LEVEL":
             levels.append(dict(level=int(tok[2]), facets=int(tok[3]), vertices=int(tok[4]), area=float(tok[5]),
                                volume=float(tok[6]), pressure=float(tok[7]), energy_change=float(tok[8]),
-                               steps=int(tok[9]), clock=float(tok[10]), gradient_step_change=float(tok[11])))
+                               steps=int(tok[9]), clock=float(tok[10]), gradient_step_change=float(tok[11]),
+                               newton=bool(int(tok[12]))))
         elif kind == "FINAL":
             final = dict(energy=float(tok[2]), volume=float(tok[3]), pressure=float(tok[4]), ok=int(tok[5]),
                          done=int(tok[6]), clock=float(tok[7]))

@@ -80,9 +80,10 @@ def liquid_bridge(radius: float = 1.0, length: float = 2.0, rel_volume: float = 
 
 
 def half_bridge(radius: float = 1.0, length: float = 2.0, rel_volume: float = 1.2, n_theta: int = 24,
-                n_z: int = 4) -> Problem:
+                n_z: int = 4, fixed_cap_centre: bool = False) -> Problem:
     """The upper half of :func:`liquid_bridge`: pinned on the ring z = L/2, sliding on the mid-plane z = 0
-    (a 90° contact, i.e. the symmetry plane), closed there by a CLOSURE cap whose rim moves with the liquid."""
+    (a 90° contact, i.e. the symmetry plane), closed there by a CLOSURE cap whose rim moves with the liquid.
+    ``fixed_cap_centre``: the cap centre is fixed with no plane of its own (as some builders make it)."""
     V, F, theta = _tube(0.0, length / 2, radius, n_theta, n_z)
     n = len(V)
     V = np.vstack([V, [[0, 0, 0], [0, 0, length / 2]]])
@@ -91,8 +92,10 @@ def half_bridge(radius: float = 1.0, length: float = 2.0, rel_volume: float = 1.
     labels = np.r_[np.full(len(F), OUTER), np.full(len(fans), CLOSURE)]
     vertex_plane = np.full(len(V), -1)
     vertex_plane[bottom] = 0
-    vertex_plane[n] = 0
+    if not fixed_cap_centre:
+        vertex_plane[n] = 0
     plane = Plane(point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0))
     return _problem(V, np.vstack([F, fans]), labels, rings=[n_z * n_theta], circles=[_ring(length / 2, radius)],
-                    theta=theta, n_theta=n_theta, planes=[plane], vertex_plane=vertex_plane, fixed_extra=(n + 1,),
+                    theta=theta, n_theta=n_theta, planes=[plane], vertex_plane=vertex_plane,
+                    fixed_extra=(n, n + 1) if fixed_cap_centre else (n + 1,),
                     volume=rel_volume * np.pi * radius**2 * length / 2, name=f"half bridge R={radius} L={length}")

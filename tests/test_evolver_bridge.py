@@ -90,6 +90,20 @@ def test_datafile_sliding_cap_is_constraint_bound_and_not_fixed(tmp_path):
     assert len(sliding) == 13 and not any("fixed" in line for line in sliding)
 
 
+def test_datafile_cap_with_fixed_planeless_centre_still_slides():
+    p = half_bridge(n_theta=12, n_z=2, fixed_cap_centre=True)
+    assert p.vertex_plane[-2] == -1 and p.fixed[-2]
+    text = io.StringIO()
+    write_datafile(p, text)
+    faces = text.getvalue().split("\nfaces\n")[1].split("\nbodies\n")[0].strip().splitlines()
+    cap = [line for line in faces if " constraint 1" in line]
+    assert len(cap) == 12 and not any(" fixed" in line for line in cap)
+    vertices = text.getvalue().split("\nvertices\n")[1].split("\nedges\n")[0].splitlines()
+    centre = vertices[len(p.vertices) - 2]
+    assert centre.endswith("constraint 1 fixed")
+    assert sum("constraint 1" in line and "fixed" not in line for line in vertices) == 12
+
+
 def test_missing_binary_raises(monkeypatch):
     monkeypatch.setenv("LIQUIFAB_EVOLVER", "/nonexistent/evolver")
     assert not available()
