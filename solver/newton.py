@@ -42,27 +42,67 @@ class LevelResult:
     seconds: float
 
 
-def dof_basis(problem: Problem) -> sp.csr_matrix:
-    """``B`` (3n × k): columns are the allowed motions of each movable vertex."""
-    n = len(problem.vertices)
-    rows, cols, vals = [], [], []
-    k = 0
-    free = np.flatnonzero(~problem.fixed & (problem.vertex_plane < 0))
-    for c in range(3):
-        rows.append(3 * free + c)
-        cols.append(k + 3 * np.arange(len(free)) + c)
-        vals.append(np.ones(len(free)))
-    k += 3 * len(free)
+def motion_directions(problem: Problem, V: np.ndarray) -> np.ndarray:
+    """Unit direction in which each vertex may move (n, 3): the volume-gradient normal, projected into
+    its plane for a sliding vertex; zero for fixed vertices."""
+    gV = geo.volume_gradient(V, problem.faces)
     for index, plane in enumerate(problem.planes):
-        sliding = np.flatnonzero(~problem.fixed & (problem.vertex_plane == index))
-        basis = plane.tangent_basis()
-        for t in range(2):
-            for c in range(3):
-                rows.append(3 * sliding + c)
-                cols.append(k + 2 * np.arange(len(sliding)) + t)
-                vals.append(np.full(len(sliding), basis[t, c]))
-        k += 2 * len(sliding)
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * n, k))
+        on = problem.vertex_plane == index
+        normal = np.asarray(plane.normal, float)
+        gV[on] -= np.outer(gV[on] @ normal, normal)
+    length = np.linalg.norm(gV, axis=1)
+    directions = gV / np.where(length > 0, length, 1.0)[:, None]
+    directions[problem.fixed | (length == 0)] = 0.0
+    return directions
+
+
+def dof_basis(problem: Problem, V: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """``B`` (3n × k): one column per movable vertex, its unit normal motion; and the movable vertex ids."""
+    directions = motion_directions(problem, V)
+    movable = np.flatnonzero(np.linalg.norm(directions, axis=1) > 0)
+    rows = (3 * movable[:, None] + np.arange(3)[None]).ravel()
+    cols = np.repeat(np.arange(len(movable)), 3)
+    B = sp.csr_matrix((directions[movable].ravel(), (rows, cols)), shape=(3 * len(V), len(movable)))
+    return B, movable
+
+
+def tangential_smoothing(problem: Problem, V: np.ndarray, strength: float = 0.5) -> np.ndarray:
+    """Move free vertices toward the centroid of their neighbours within the tangent plane (Evolver's
+    vertex averaging), and sliding boundary vertices along their boundary; keeps triangles well shaped
+    without changing the surface to first order."""
+    F = problem.faces
+    n = len(V)
+    E = geo.edges_unique(F)
+    adjacency = sp.csr_matrix((np.ones(2 * len(E)), (np.concatenate([E[:, 0], E[:, 1]]), np.concatenate([E[:, 1], E[:, 0]]))),
+                              shape=(n, n))
+    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    centroid = (adjacency @ V) / np.maximum(degree, 1)[:, None]
+    directions = motion_directions(problem, V)
+    shift = centroid - V
+    free = ~problem.fixed & (problem.vertex_plane < 0)
+    shift[free] -= np.einsum("ij,ij->i", shift[free], directions[free])[:, None] * directions[free]
+    # a sliding vertex moves along its boundary curve only: toward the midpoint of its two sliding neighbours
+    sliding = np.flatnonzero(~problem.fixed & (problem.vertex_plane >= 0))
+    if len(sliding):
+        same_plane = adjacency[sliding].tocoo()
+        ok = problem.vertex_plane[same_plane.col] == problem.vertex_plane[sliding[same_plane.row]]
+        rows, cols = same_plane.row[ok], same_plane.col[ok]
+        sums = np.zeros((len(sliding), 3))
+        counts = np.zeros(len(sliding))
+        np.add.at(sums, rows, V[cols])
+        np.add.at(counts, rows, 1)
+        target = sums / np.maximum(counts, 1)[:, None]
+        s_shift = target - V[sliding]
+        normal_in_plane = directions[sliding]
+        s_shift -= np.einsum("ij,ij->i", s_shift, normal_in_plane)[:, None] * normal_in_plane
+        for index, plane in enumerate(problem.planes):
+            on = problem.vertex_plane[sliding] == index
+            pn = np.asarray(plane.normal, float)
+            s_shift[on] -= np.outer(s_shift[on] @ pn, pn)
+        s_shift[counts != 2] = 0.0
+        shift[sliding] = s_shift
+    shift[problem.fixed] = 0.0
+    return V + strength * shift
 
 
 def vertex_mean_curvature(problem: Problem, V: np.ndarray) -> np.ndarray:
@@ -71,15 +111,12 @@ def vertex_mean_curvature(problem: Problem, V: np.ndarray) -> np.ndarray:
     At a discrete equilibrium ``∇ᵢA = λ∇ᵢV`` for every movable vertex, so every ``H_i`` equals ``λ/2``;
     their spread measures how far the mesh is from equilibrium.
     """
-    B = dof_basis(problem)
-    P = B @ B.T  # projector onto the allowed motions (B has orthonormal columns per vertex)
-    gA = (P @ geo.area_gradient(V, problem.faces, problem.tension).ravel()).reshape(-1, 3)
-    gV = (P @ geo.volume_gradient(V, problem.faces).ravel()).reshape(-1, 3)
-    denominator = np.einsum("ij,ij->i", gV, gV)
-    movable = ~problem.fixed
+    directions = motion_directions(problem, V)
+    gA = np.einsum("ij,ij->i", geo.area_gradient(V, problem.faces, problem.tension), directions)
+    gV = np.einsum("ij,ij->i", geo.volume_gradient(V, problem.faces), directions)
     H = np.full(len(V), np.nan)
-    ok = movable & (denominator > 0)
-    H[ok] = 0.5 * np.einsum("ij,ij->i", gA[ok], gV[ok]) / denominator[ok]
+    ok = np.abs(gV) > 0
+    H[ok] = 0.5 * gA[ok] / gV[ok]
     return H
 
 
@@ -94,73 +131,99 @@ def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.n
     return V
 
 
-def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance: float = 1e-8,
-                volume_tolerance: float = 1e-10, min_angle_deg: float = 0.5, callback=None,
-                should_stop=None) -> LevelResult:
-    """Iterate to the discrete equilibrium of ``problem`` from its current vertices.
+def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_cos: float = 0.5) -> bool:
+    """True when no face normal turns by more than 60° in one step (a step that folds the mesh is refused)."""
+    if len(faces) == 0:
+        return True
+    n0 = geo.face_vectors(before, faces)
+    n1 = geo.face_vectors(after, faces)
+    cos = np.einsum("ij,ij->i", n0, n1) / np.maximum(np.linalg.norm(n0, axis=1) * np.linalg.norm(n1, axis=1), 1e-300)
+    return bool(np.all(cos > max_turn_cos))
 
-    ``force_tolerance`` bounds the largest residual force per unit vertex area, relative to the
-    inverse length scale of the problem. ``callback(info)`` receives each iteration's record.
+
+def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance: float = 1e-6,
+                smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, callback=None,
+                should_stop=None) -> LevelResult:
+    """Iterate to equilibrium of ``problem`` from its current vertices.
+
+    Each iteration: vertex averaging in the tangent planes (mesh quality), exact volume restoration, and
+    one damped Newton step on the normal displacements. Converged when the largest normal force per
+    unit vertex area, times the length scale, is below ``force_tolerance`` and the averaging moves no
+    vertex by more than ``smoothing_tolerance`` of the length scale. ``callback(record)`` sees every
+    iteration; ``should_stop()`` returning True raises :class:`Interrupted`.
     """
     start = time.perf_counter()
     F = problem.faces
     w = problem.tension
-    B = dof_basis(problem)
-    Bt = B.T.tocsr()
+    free_faces = F[w > 0]
     V = problem.vertices.copy()
     target = problem.volume
     constrained = target is not None
     scale = float(np.sqrt(max(geo.area(V, F, w), 1e-300)))  # length scale of the surface
-    vertex_area = np.maximum(geo.vertex_areas(V, F), 1e-300)
-    D = sp.diags(np.abs(Bt) @ np.repeat(vertex_area, 3) / np.maximum(np.abs(Bt) @ np.ones(3 * len(V)), 1))
     mu = 1.0 / scale**2
-    mu_floor = 1e-9 / scale**2
+    mu_floor = 1e-12 / scale**2
+    edge = float(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1).mean())
+    smoothing = True
     history: list[dict] = []
-    if constrained:
-        V = _restore_volume(V, F, target, (B @ (Bt @ geo.volume_gradient(V, F).ravel())).reshape(-1, 3))
-    gV_q = Bt @ geo.volume_gradient(V, F).ravel()
-    gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
-    lam = float(gV_q @ gA_q / (gV_q @ gV_q)) if constrained and gV_q @ gV_q > 0 else 0.0
-    A = geo.area(V, F, w)
+    lam = 0.0
     converged, reason = False, f"iteration budget ({max_iterations}) exhausted"
     iterations = 0
     for iterations in range(1, max_iterations + 1):
         if should_stop is not None and should_stop():
             raise Interrupted
+        if smoothing:
+            smoothed = tangential_smoothing(problem, V)
+            smoothing_move = float(np.abs(smoothed - V).max() / edge) if len(V) else 0.0
+            V = smoothed
+            # once the mesh has relaxed, freeze it tangentially so Newton converges quadratically
+            smoothing = smoothing_move > smoothing_tolerance
+        else:
+            smoothing_move = 0.0
+        B, movable = dof_basis(problem, V)
+        Bt = B.T.tocsr()
+        if constrained:
+            V = _restore_volume(V, F, target, (B @ (Bt @ geo.volume_gradient(V, F).ravel())).reshape(-1, 3))
+        A = geo.area(V, F, w)
         gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
-        gV_full = geo.volume_gradient(V, F).ravel()
-        gV_q = Bt @ gV_full
-        residual = gA_q - lam * gV_q if constrained else gA_q
-        force = np.abs(residual) / D.diagonal()
-        force_rel = float(force.max() * scale) if len(force) else 0.0
-        record = {"iteration": iterations, "area": A, "multiplier": lam, "force": force_rel, "mu": mu * scale**2,
-                  "volume_error": (geo.volume(V, F) - target) / target if constrained else 0.0}
+        gV_q = Bt @ geo.volume_gradient(V, F).ravel()
+        if constrained:
+            lam = float(gV_q @ gA_q / (gV_q @ gV_q)) if gV_q @ gV_q > 0 else 0.0
+        residual = gA_q - lam * gV_q
+        vertex_area = np.maximum(geo.vertex_areas(V, F)[movable], 1e-300)
+        force_rel = float((np.abs(residual) / vertex_area).max() * scale) if len(movable) else 0.0
+        record = {"iteration": iterations, "area": A, "multiplier": lam, "force": force_rel, "smoothing": smoothing_move,
+                  "mu": mu * scale**2, "volume_error": (geo.volume(V, F) - target) / target if constrained else 0.0}
         history.append(record)
         if callback is not None:
             callback(record)
-        if force_rel < force_tolerance:
+        if force_rel < force_tolerance and not smoothing:
             converged, reason = True, "converged"
+            break
+        if len(movable) == 0:
+            converged, reason = True, "converged (nothing can move)"
             break
         H = geo.area_hessian(V, F, w)
         if constrained:
             H = H - lam * geo.volume_hessian(V, F)
         K = (Bt @ H @ B).tocsc()
+        D = sp.diags(vertex_area)
         accepted = False
-        for _attempt in range(12):
+        for _attempt in range(14):
             system = (K + mu * D).tocsc()
             try:
-                lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A")
+                lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                               options={"SymmetricMode": True})
             except RuntimeError:  # singular: damp more
                 mu *= 10.0
                 continue
             step_a = lu.solve(-residual)
             if constrained:
                 step_b = lu.solve(gV_q)
-                denom = float(gV_q @ step_b)
-                dlam = (-(geo.volume(V, F) - target) - gV_q @ step_a) / denom if denom != 0 else 0.0
+                denominator = float(gV_q @ step_b)
+                dlam = (-(geo.volume(V, F) - target) - gV_q @ step_a) / denominator if denominator != 0 else 0.0
                 dq = step_a + step_b * dlam
             else:
-                dlam, dq = 0.0, step_a
+                dq = step_a
             if not np.all(np.isfinite(dq)):
                 mu *= 10.0
                 continue
@@ -169,27 +232,25 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
                 direction = (B @ (Bt @ geo.volume_gradient(trial, F).ravel())).reshape(-1, 3)
                 trial = _restore_volume(trial, F, target, direction)
             trial_area = geo.area(trial, F, w)
-            if np.isfinite(trial_area) and trial_area <= A * (1 + 1e-13):
-                V, A, lam = trial, trial_area, lam + dlam
+            if np.isfinite(trial_area) and trial_area <= A * (1 + 1e-13) and _no_fold(V, trial, free_faces):
+                V = trial
                 mu = max(mu * 0.2, mu_floor)
                 accepted = True
                 break
             mu *= 8.0
         if not accepted:
             if force_rel < 100 * force_tolerance:
-                converged, reason = True, "converged (area at round-off; residual within 100× tolerance)"
+                converged, reason = True, "converged (area at round-off; residual within 100x tolerance)"
             else:
                 reason = "no step reduces the area (stalled at a saddle or at round-off)"
             break
-        angle, _ = geo.triangle_quality(V, F[w > 0]) if np.any(w > 0) else (90.0, 1.0)
+        angle, _ = geo.triangle_quality(V, free_faces) if len(free_faces) else (90.0, 1.0)
+        if angle < 10.0:
+            smoothing = True
         if not np.isfinite(angle) or angle < min_angle_deg:
-            reason = (f"mesh degenerated (smallest angle {angle:.2g}°): the surface pinches off — no stable "
+            reason = (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "
                       "surface spans these boundaries at this volume")
             break
-    if constrained and converged:
-        gV_q = Bt @ geo.volume_gradient(V, F).ravel()
-        gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
-        lam = float(gV_q @ gA_q / (gV_q @ gV_q))
     return LevelResult(vertices=V, multiplier=lam, iterations=iterations, converged=converged, reason=reason,
                        history=tuple(history), seconds=time.perf_counter() - start)
 

@@ -23,16 +23,15 @@ def circle_edges(faces: np.ndarray, face_labels: np.ndarray, vertex_circle: np.n
     """
     E, FE, count = edge_faces(faces)
     same = (vertex_circle[E[:, 0]] >= 0) & (vertex_circle[E[:, 0]] == vertex_circle[E[:, 1]])
-    first_label = np.full(len(E), -1)
-    differs = np.zeros(len(E), bool)
-    for k in range(3):
-        labels = face_labels
-        edge = FE[:, k]
-        unset = first_label[edge] < 0
-        first_label[edge[unset]] = labels[unset]
-        differs[edge[~unset]] |= first_label[edge[~unset]] != labels[~unset]
-    # faces can share an edge in any order, so a second pass catches differences missed above
-    for k in range(3):
-        differs[FE[:, k]] |= first_label[FE[:, k]] != face_labels
-    along = same & ((count == 1) | differs)
+    along = same & ((count == 1) | labels_differ(FE, face_labels, len(E)))
     return E[along], vertex_circle[E[along, 0]]
+
+
+def labels_differ(FE: np.ndarray, face_labels: np.ndarray, n_edges: int) -> np.ndarray:
+    """For each edge, whether its faces carry different labels."""
+    low = np.full(n_edges, np.iinfo(np.int64).max)
+    high = np.full(n_edges, np.iinfo(np.int64).min)
+    for k in range(3):
+        np.minimum.at(low, FE[:, k], face_labels)
+        np.maximum.at(high, FE[:, k], face_labels)
+    return low != high

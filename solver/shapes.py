@@ -1,0 +1,396 @@
+"""Starting meshes for classic problems: catenoid, liquid bridge, free drop, Schwarz P cell, and bodies on
+rings lying on the faces of a box (the shell and sheet bodies of a LiquiBrick).
+
+Each builder returns a :class:`~solver.problem.Problem`; ``edge`` is the target edge length::
+
+    >>> p = catenoid(radius=1.0, height=1.0, edge=0.3)
+    >>> p.volume is None and bool(p.vertex_circle.max() == 1)
+    True
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import triangle
+from scipy.spatial import cKDTree
+
+from solver.problem import Circle, Plane, Problem
+from solver.result import CLOSURE, INNER, OUTER, WETTED
+
+
+@dataclass
+class _Piece:
+    """Vertices with per-vertex constraint data, and labelled faces, to be merged with others."""
+
+    V: np.ndarray
+    F: np.ndarray
+    label: np.ndarray
+    circle: np.ndarray
+    angle: np.ndarray
+    fixed: np.ndarray
+    plane: np.ndarray
+
+
+def _piece(V, F, label, circle=None, angle=None, fixed=None, plane=None) -> _Piece:
+    n = len(V)
+    return _Piece(np.asarray(V, float), np.asarray(F, np.int64), np.full(len(F), label) if np.isscalar(label) else label,
+                  np.full(n, -1) if circle is None else circle, np.zeros(n) if angle is None else angle,
+                  np.zeros(n, bool) if fixed is None else fixed, np.full(n, -1) if plane is None else plane)
+
+
+def _merge(pieces: Sequence[_Piece], tolerance: float) -> tuple[np.ndarray, ...]:
+    V = np.concatenate([p.V for p in pieces])
+    offsets = np.cumsum([0] + [len(p.V) for p in pieces])
+    F = np.concatenate([p.F + o for p, o in zip(pieces, offsets)])
+    label = np.concatenate([p.label for p in pieces])
+    circle = np.concatenate([p.circle for p in pieces])
+    angle = np.concatenate([p.angle for p in pieces])
+    fixed = np.concatenate([p.fixed for p in pieces])
+    plane = np.concatenate([p.plane for p in pieces])
+    pairs = cKDTree(V).query_pairs(tolerance, output_type="ndarray")
+    representative = np.arange(len(V))
+    for a, b in sorted(map(tuple, np.sort(pairs, axis=1))):
+        ra, rb = representative[a], representative[b]
+        while representative[ra] != ra:
+            ra = representative[ra]
+        while representative[rb] != rb:
+            rb = representative[rb]
+        if ra != rb:
+            representative[max(ra, rb)] = min(ra, rb)
+    for i in range(len(V)):
+        r = i
+        while representative[r] != r:
+            r = representative[r]
+        representative[i] = r
+    keep = np.unique(representative)
+    index = np.full(len(V), -1)
+    index[keep] = np.arange(len(keep))
+    new = index[representative]
+    # a merged vertex keeps the strongest constraint of its copies: circle > fixed > plane > free
+    out_circle = np.full(len(keep), -1)
+    out_angle = np.zeros(len(keep))
+    out_fixed = np.zeros(len(keep), bool)
+    out_plane = np.full(len(keep), -1)
+    for i in range(len(V)):
+        j = new[i]
+        if circle[i] >= 0:
+            out_circle[j], out_angle[j] = circle[i], angle[i]
+        out_fixed[j] |= fixed[i] or circle[i] >= 0
+        if plane[i] >= 0:
+            out_plane[j] = plane[i]
+    out_plane[out_fixed] = -1
+    V_out = V[keep].copy()
+    F_out = new[F]
+    return V_out, F_out, label, out_fixed, out_circle, out_angle, out_plane
+
+
+def _problem(pieces, circles, planes=(), volume=None, name="problem", scale=1.0) -> Problem:
+    V, F, label, fixed, circle, angle, plane = _merge(pieces, 1e-9 * scale)
+    for i in np.flatnonzero(circle >= 0):
+        V[i] = circles[circle[i]].point(angle[i])
+    problem = Problem(vertices=V, faces=F, face_labels=label, fixed=fixed, vertex_circle=circle, vertex_angle=angle,
+                      vertex_plane=plane, circles=tuple(circles), planes=tuple(planes), volume=volume, name=name)
+    problem.check()
+    return problem
+
+
+def _segments(length: float, edge: float, minimum: int = 1) -> int:
+    return max(minimum, int(math.ceil(length / edge - 1e-9)))
+
+
+def _tube(c_start: Circle, c_end: Circle, index_start: int, index_end: int, n_around: int, n_along: int,
+          label: int, outward: bool, phase: float = 0.0) -> _Piece:
+    """A tube from one circle to another with matching angles; normals radially outward when ``outward``."""
+    theta = phase + 2 * np.pi * np.arange(n_around) / n_around
+    rows = []
+    for k in range(n_along + 1):
+        t = k / n_along
+        rows.append((1 - t) * c_start.point(theta) + t * c_end.point(theta))
+    V = np.concatenate(rows)
+    F = []
+    for k in range(n_along):
+        for j in range(n_around):
+            a, b = k * n_around + j, k * n_around + (j + 1) % n_around
+            c, d = a + n_around, b + n_around
+            F += [(a, b, d), (a, d, c)]
+    F = np.array(F)
+    # orientation check on the first face against the radial direction
+    centre = np.asarray(c_start.center)
+    normal = np.cross(V[F[0, 1]] - V[F[0, 0]], V[F[0, 2]] - V[F[0, 0]])
+    radial = V[F[0]].mean(axis=0) - centre
+    axis = np.asarray(c_end.center) - centre
+    if np.linalg.norm(axis) > 0:
+        axis = axis / np.linalg.norm(axis)
+        radial = radial - (radial @ axis) * axis
+    if (normal @ radial > 0) != outward:
+        F = F[:, ::-1]
+    circle = np.full(len(V), -1)
+    angle = np.zeros(len(V))
+    circle[:n_around], angle[:n_around] = index_start, theta
+    circle[-n_around:], angle[-n_around:] = index_end, theta
+    return _piece(V, F, label, circle=circle, angle=angle)
+
+
+def _fan(circle: Circle, index: int, n_around: int, label: int, normal_sign: float, phase: float = 0.0) -> _Piece:
+    """A disc closing a circle: a fan from the centre, fixed, normals along ``normal_sign × circle.normal``."""
+    theta = phase + 2 * np.pi * np.arange(n_around) / n_around
+    V = np.concatenate([circle.point(theta), np.asarray(circle.center)[None]])
+    F = np.array([(n_around, j, (j + 1) % n_around) for j in range(n_around)])
+    normal = np.cross(V[F[0, 1]] - V[F[0, 0]], V[F[0, 2]] - V[F[0, 0]])
+    if (normal @ np.asarray(circle.normal)) * normal_sign < 0:
+        F = F[:, ::-1]
+    circle_of = np.full(n_around + 1, -1)
+    circle_of[:n_around] = index
+    angle = np.concatenate([theta, [0.0]])
+    fixed = np.ones(n_around + 1, bool)
+    return _piece(V, F, label, circle=circle_of, angle=angle, fixed=fixed)
+
+
+def catenoid(radius: float = 1.0, height: float = 1.0, edge: float = 0.2) -> Problem:
+    """Soap film between two coaxial circles ``height`` apart (no volume constraint), started as a cylinder."""
+    circles = (Circle.make((0, 0, -height / 2), (0, 0, 1), radius), Circle.make((0, 0, height / 2), (0, 0, 1), radius))
+    n_around = _segments(2 * np.pi * radius, edge, 8)
+    tube = _tube(circles[0], circles[1], 0, 1, n_around, _segments(height, edge), OUTER, outward=True)
+    return _problem([tube], circles, name=f"catenoid h={height:g}", scale=radius)
+
+
+def liquid_bridge(radius: float, length: float, volume: float, edge: float) -> Problem:
+    """Liquid bridge pinned on two coaxial circles, closed by virtual discs, at ``volume``."""
+    circles = (Circle.make((0, 0, -length / 2), (0, 0, 1), radius), Circle.make((0, 0, length / 2), (0, 0, 1), radius))
+    n_around = _segments(2 * np.pi * radius, edge, 8)
+    pieces = [_tube(circles[0], circles[1], 0, 1, n_around, _segments(length, edge), OUTER, outward=True),
+              _fan(circles[0], 0, n_around, CLOSURE, -1.0), _fan(circles[1], 1, n_around, CLOSURE, +1.0)]
+    return _problem(pieces, circles, volume=volume, name=f"bridge L={length:g} V={volume:g}", scale=radius)
+
+
+def free_drop(volume: float, edge: float) -> Problem:
+    """A closed drop with no boundary, started as a slightly squashed icosphere."""
+    import trimesh
+
+    radius = (3 * volume / (4 * np.pi)) ** (1 / 3)
+    subdivisions = max(1, int(round(math.log2(max(1.0, 1.1 * radius / edge)))))
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    V = np.asarray(sphere.vertices) * np.array([1.3, 1.0, 0.8])
+    return _problem([_piece(V, np.asarray(sphere.faces), OUTER)], (), volume=volume, name=f"drop V={volume:g}",
+                    scale=radius)
+
+
+# --- bodies on rings on the faces of a box -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BoxRing:
+    """A ring on a face of the box ``[-size/2, size/2]³``: centre (3D, in the face plane), face normal
+    (a signed unit axis), in-plane axes, radii. ``r_in`` alone describes a sheet circle."""
+
+    center: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    u_axis: tuple[float, float, float]
+    r_in: float
+    r_out: float | None = None
+
+
+def _face_frame(axis: int, sign: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n = np.zeros(3)
+    n[axis] = sign
+    u = np.zeros(3)
+    u[(axis + 1) % 3] = 1.0
+    v = np.cross(n, u)
+    return n, u, v
+
+
+def _square_face(half: float, axis: int, sign: int, rings: Sequence[tuple[BoxRing, int, int | None]],
+                 edge: float, n_edge: int, inner_label: int, outer_label: int, phase: dict,
+                 depth: float = 0.0) -> _Piece:
+    """Triangulate a face square of half-side ``half`` at distance ``half + depth``... with ring holes.
+
+    ``rings`` holds (ring, circle index of r_in, circle index of r_out or None). Inside r_in is a hole;
+    between r_in and r_out (when given) is the wetted annulus; outside is ``outer_label`` surface.
+    """
+    n, u, v = _face_frame(axis, sign)
+    plane_offset = half + depth
+    corners2 = np.array([(-half, -half), (half, -half), (half, half), (-half, half)])
+    points, segments, holes, regions = [], [], [], []
+    square_ids = []
+    for k in range(4):
+        a, b = corners2[k], corners2[(k + 1) % 4]
+        for j in range(n_edge):
+            t = j / n_edge
+            square_ids.append(len(points))
+            points.append((1 - t) * a + t * b)
+    m = len(square_ids)
+    segments += [(square_ids[j], square_ids[(j + 1) % m]) for j in range(m)]
+    meta = [(-1, 0.0)] * len(points)
+    for ring, in_index, out_index in rings:
+        c3 = np.asarray(ring.center, float)
+        c2 = np.array([c3 @ u, c3 @ v])
+        for radius, index in ((ring.r_in, in_index), (ring.r_out, out_index)):
+            if index is None:
+                continue
+            count = phase[index][0]
+            start = len(points)
+            theta = phase[index][1] + 2 * np.pi * np.arange(count) / count
+            circle_u = np.asarray(phase[index][2])
+            circle_v = np.cross(n, circle_u)
+            # circle points expressed in this face's (u, v) coordinates
+            for t in theta:
+                p = c2 + radius * (math.cos(t) * np.array([circle_u @ u, circle_u @ v])
+                                   + math.sin(t) * np.array([circle_v @ u, circle_v @ v]))
+                points.append(p)
+                meta.append((index, float(t)))
+            segments += [(start + j, start + (j + 1) % count) for j in range(count)]
+        holes.append(c2)
+        if out_index is not None:
+            regions.append([c2[0] + 0.5 * (ring.r_in + ring.r_out), c2[1], WETTED, 0])
+    outside = None
+    for trial in [(-half * 0.999, -half * 0.999 + 1e-3 * half)] + [tuple(p) for p in corners2 * 0.98]:
+        outside = trial
+        break
+    regions.append([outside[0], outside[1], outer_label, 0])
+    data = {"vertices": np.array(points), "segments": np.array(segments), "regions": np.array(regions)}
+    if holes:
+        data["holes"] = np.array(holes)
+    max_area = 0.45 * edge * edge
+    mesh = triangle.triangulate(data, f"pq28Aa{max_area:.10f}Y")
+    P2 = mesh["vertices"]
+    T = mesh["triangles"]
+    attr = mesh["triangle_attributes"][:, 0].astype(int)
+    V3 = n * plane_offset + P2[:, :1] * u + P2[:, 1:2] * v
+    # triangle returns counter-clockwise triangles in (u, v): normal +n since u × v = n
+    circle = np.full(len(P2), -1)
+    angle = np.zeros(len(P2))
+    for i, (index, t) in enumerate(meta):
+        circle[i], angle[i] = index, t
+    label = np.where(attr == WETTED, WETTED, outer_label)
+    fixed = np.zeros(len(P2), bool)
+    in_wetted = np.unique(T[label == WETTED])
+    fixed[in_wetted] = True
+    return _piece(V3, T, label, circle=circle, angle=angle, fixed=fixed)
+
+
+def _group_by_face(rings: Sequence[BoxRing]) -> dict[tuple[int, int], list[int]]:
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, ring in enumerate(rings):
+        axis = int(np.argmax(np.abs(ring.normal)))
+        groups.setdefault((axis, int(np.sign(ring.normal[axis]))), []).append(i)
+    return groups
+
+
+def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", volume: float | None = None,
+              edge: float | None = None, inset: float | None = None) -> Problem:
+    """The starting body on rings on the faces of a box (cube of side ``size`` centred on the origin).
+
+    ``model="shell"``: outer surface on the ``r_out`` circles (starting on the box faces), wetted annuli
+    in the face planes, inner surface on the ``r_in`` circles (tunnels into an inset box); the liquid
+    fills the space between. ``model="sheet"``: one surface on the ``r_in`` circles (the tunnels and the
+    inset box), closed by virtual discs so that the volume on its inner side can be constrained.
+    """
+    half = size / 2.0
+    edge = edge or size / 10.0
+    reach = max(max(abs(np.asarray(r.center) @ _face_frame(*k)[1]), abs(np.asarray(r.center) @ _face_frame(*k)[2]))
+                + r.r_in for k, idx in _group_by_face(rings).items() for r in (rings[i] for i in idx))
+    if inset is None:
+        inset = 0.5 * (half - reach)
+    if not 0 < inset < half - reach:
+        raise ValueError(f"inset: must be in (0, {half - reach:g}) so the tunnels fit in the inset box")
+    inner_half = half - inset
+    circles: list[Circle] = []
+    phase: dict[int, tuple[int, float, tuple]] = {}
+    ring_circles = []
+    for ring in rings:
+        count = _segments(2 * np.pi * ring.r_in, edge, 8)
+        face_circle = Circle.make(ring.center, ring.normal, ring.r_in, e1=ring.u_axis)
+        depth_center = np.asarray(ring.center) - inset * np.asarray(ring.normal)
+        deep_circle = Circle.make(depth_center, ring.normal, ring.r_in, e1=ring.u_axis)
+        i_face, i_deep = len(circles), len(circles) + 1
+        circles += [face_circle, deep_circle]
+        phase[i_face] = (count, 0.0, face_circle.e1)
+        phase[i_deep] = (count, 0.0, deep_circle.e1)
+        i_out = None
+        if model == "shell":
+            if ring.r_out is None:
+                raise ValueError("r_out: required for the shell model")
+            out_circle = Circle.make(ring.center, ring.normal, ring.r_out, e1=ring.u_axis)
+            i_out = len(circles)
+            circles.append(out_circle)
+            phase[i_out] = (_segments(2 * np.pi * ring.r_out, edge, 8), 0.0, out_circle.e1)
+        ring_circles.append((i_face, i_deep, i_out, count))
+    groups = _group_by_face(rings)
+    pieces: list[_Piece] = []
+    n_edge_outer = _segments(size, edge, 2)
+    n_edge_inner = _segments(2 * inner_half, edge, 2)
+    inner_label = INNER if model == "shell" else OUTER
+    for axis in range(3):
+        for sign in (1, -1):
+            members = groups.get((axis, sign), [])
+            # inner (inset) box face, holes at r_in; its circles are the deep ones
+            deep = [(rings[i], ring_circles[i][1], None) for i in members]
+            shifted = [(BoxRing(tuple(np.asarray(r.center) - inset * np.asarray(r.normal)), r.normal, r.u_axis, r.r_in), c, None)
+                       for r, c, _ in deep]
+            inner = _square_face(inner_half, axis, sign, shifted, edge, n_edge_inner, inner_label, inner_label, phase)
+            pieces.append(inner)
+            if model == "shell":
+                outer = _square_face(half, axis, sign, [(rings[i], ring_circles[i][0], ring_circles[i][2]) for i in members],
+                                     edge, n_edge_outer, OUTER, OUTER, phase)
+                pieces.append(outer)
+    for i, ring in enumerate(rings):
+        i_face, i_deep, _, count = ring_circles[i]
+        tube = _tube(circles[i_face], circles[i_deep], i_face, i_deep, count, _segments(inset, edge), inner_label,
+                     outward=True)
+        pieces.append(tube)
+        if model == "sheet":
+            pieces.append(_fan(circles[i_face], i_face, count, CLOSURE, +1.0))
+    # the labyrinth (inset box + tunnels) was built with normals out of the cavity; in the shell the
+    # liquid lies outside the cavity, so those faces turn around
+    if model == "shell":
+        for piece in pieces:
+            if piece.label.size and np.all(piece.label == INNER):
+                piece.F = piece.F[:, ::-1]
+    # deep circles are construction aids only: their vertices become free
+    problem = _problem(pieces, circles, volume=volume, name=f"{model} on {len(rings)} rings", scale=size)
+    deep_ids = {rc[1] for rc in ring_circles}
+    deep_vertices = np.isin(problem.vertex_circle, list(deep_ids))
+    circle = problem.vertex_circle.copy()
+    circle[deep_vertices] = -1
+    fixed = problem.fixed.copy()
+    fixed[deep_vertices] = False
+    from dataclasses import replace
+
+    return replace(problem, vertex_circle=circle, fixed=fixed)
+
+
+def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = None) -> Problem:
+    """One cubic cell of the Schwarz P surface: a tube junction whose six boundary loops slide on the
+    cell faces (90° contact), closed by virtual caps, with the labyrinth volume ``size³/2``."""
+    half = size / 2
+    radius = radius or 0.3 * size
+    rings = []
+    for axis in range(3):
+        for sign in (1, -1):
+            n, u, _ = _face_frame(axis, sign)
+            rings.append(BoxRing(tuple(n * half), tuple(n), tuple(u), radius))
+    sheet = box_rings(size, rings, model="sheet", edge=edge, inset=0.5 * (half - radius))
+    planes = []
+    plane_of = np.full(len(sheet.vertices), -1)
+    for axis in range(3):
+        for sign in (1, -1):
+            n, _, _ = _face_frame(axis, sign)
+            planes.append(Plane(tuple(n * half), tuple(n)))
+    fixed = sheet.fixed.copy()
+    circle = sheet.vertex_circle.copy()
+    for index, plane in enumerate(planes):
+        n = np.asarray(plane.normal)
+        on_plane = np.abs(sheet.vertices @ n - half) < 1e-9 * size
+        # loop vertices (on the circle) slide; the cap centres stay fixed in the plane
+        loop = on_plane & (sheet.vertex_circle >= 0)
+        plane_of[loop] = index
+        fixed[loop] = False
+        circle[loop] = -1
+    from dataclasses import replace
+
+    return replace(sheet, fixed=fixed, vertex_circle=circle, vertex_plane=plane_of, planes=tuple(planes), circles=(),
+                   volume=size**3 / 2, name="Schwarz P cell")
