@@ -179,7 +179,8 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
     inlet = _resolve_label("inlet_ring", config.inlet_ring, held_geos, all_labels) or held_geos[0].label
     illum = _resolve_label("illumination_ring", config.illumination_ring, held_geos, all_labels)
     if illum is None:
-        candidates = sorted(held_geos, key=lambda g: (-g.r_in, g.label == inlet))
+        fits_uv = [g for g in held_geos if 2.0 * (g.r_in - clr) >= config.uv_source_diameter_mm]
+        candidates = sorted(fits_uv or held_geos, key=lambda g: (g.label == inlet, -g.r_in))
         illum = candidates[0].label
     by_label = {g.label: g for g in geos}
     g_ill = by_label[illum]
@@ -207,6 +208,7 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
     insert_r = fastener["insert_hole_mm"] / 2.0
     head_r = fastener["head_diameter_mm"] / 2.0
     boss_r = 4.0 if config.fitting == "luer-lock" else max(config.hose_inner_diameter_mm, d_in + 2 * wall) / 2 + 0.6
+    placed: dict[Face, list[tuple[float, float]]] = {}
     for g in held_geos:
         index = all_labels.index(g.label)
         ring = spec.rings[index]
@@ -230,18 +232,22 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
                     f"rings[{index}].center: ring {g.label} is {math.dist(uv, ouv):g} mm from ring {o.label}; the fixator "
                     f"needs ≥ {need:g} mm between the centres (two seat holes and a {wall:g} mm web)")
         bound = half + c - insert_r - wall
-        keepouts = [(ouv, o.r_out + SPIGOT_WALL_MM + clr + max(head_r, insert_r) + 0.5) for o, ouv in same_face]
+        tab_half = head_r + 1.0
+        keepouts = [(ouv, max(o.r_out + SPIGOT_WALL_MM + clr + tab_half + 0.3,
+                              o.r_out + SPIGOT_WALL_MM + clr + insert_r + wall)) for o, ouv in same_face]
+        # screws and fitting bosses already placed on this face keep their distance too
+        keepouts += [(p, 2 * tab_half + clr) for p in placed.get(g.face, [])]
         is_inlet = g.label == inlet
         boss_angle = None
         r_boss = 0.0
         avoid: tuple[float, ...] = ()
         if is_inlet:
             r_boss = g.r_in + a + 4.0 + boss_r
-            choice = _choose_angles(uv, r_boss, 1, half + c - boss_r, [(ouv, k - 0.5 + boss_r - max(head_r, insert_r))
-                                                                     for (ouv, k) in keepouts])
+            choice = _choose_angles(uv, r_boss, 1, half + c - boss_r - wall,
+                                    [(p, k - tab_half + boss_r + 1.0) for p, k in keepouts])
             boss_angle = choice[1][0]
             avoid = (boss_angle,)
-        gap = math.degrees(2 * math.asin(min(1.0, (boss_r + head_r + 1.0) / (2 * r_screw)))) if is_inlet else 0.0
+        gap = math.degrees(2 * math.asin(min(1.0, (boss_r + 1.0 + tab_half + 0.5) / (2 * r_screw)))) if is_inlet else 0.0
         best = None
         for count in (3, 2):
             choice = _choose_angles(uv, r_screw, count, bound, keepouts, avoid, gap)
@@ -252,10 +258,14 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
             raise FixatorError(
                 f"rings[{index}].center: ring {g.label} is too close to the cube edge or to another ring for its "
                 f"{config.fastener} screws (need {r_screw + insert_r + wall:g} mm around the centre inside the panel)")
+        spots = [(uv[0] + r_screw * math.cos(math.radians(t)), uv[1] + r_screw * math.sin(math.radians(t))) for t in best[1]]
+        if boss_angle is not None:
+            spots.append((uv[0] + r_boss * math.cos(math.radians(boss_angle)), uv[1] + r_boss * math.sin(math.radians(boss_angle))))
+        placed.setdefault(g.face, []).extend(spots)
         rings.append(RingLayout(
             index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=s, f=f,
             r_bore=g.r_in + a, r_tube=g.r_out - a, r_spigot=r_spigot, r_hole=r_hole, r_screw=r_screw, r_collar=r_collar,
-            screw_angles=best[1], tab_half_width=head_r + 1.0, inlet=is_inlet, boss_angle=boss_angle, r_boss=r_boss,
+            screw_angles=best[1], tab_half_width=tab_half, inlet=is_inlet, boss_angle=boss_angle, r_boss=r_boss,
             plug=("sealing+inflation" if g.label == illum == infl else "sealing" if g.label == illum
                   else "inflation" if g.label == infl else None)))
 

@@ -1,0 +1,63 @@
+"""The three example projects: every brick's fixator passes its checks; the stage writes the files.
+
+The liquid is the real solution when the solve stage exists (slow, marked), else the fast stand-in body.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests._liquid_standin import standin_liquid
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+NAMES = ("reference-brick", "asymmetric-brick", "small-assembly")
+
+
+def _project(name):
+    from liquifab.project import load_project
+
+    return load_project(EXAMPLES / f"{name}.toml")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_example_fixators_pass_checks_on_standin(name):
+    import fixators
+
+    project = _project(name)
+    for placed in project.bricks:
+        fixator = fixators.build_fixator(placed.spec, standin_liquid(placed.spec), project.printer, project.fixator)
+        assert fixator.checks.problems == (), (placed.name, fixator.checks.problems)
+        assert all(p.mesh.is_watertight for p in fixator.printed_parts)
+
+
+def test_stage_writes_files_per_brick(tmp_path):
+    from liquifab.stages import Context, load_stage
+
+    stage = load_stage("fixator")
+    project = _project("small-assembly")
+    context = Context(project=project, out_dir=tmp_path, console=None,
+                      cache={"solutions": {b.name: standin_liquid(b.spec) for b in project.bricks}})
+    report = stage.run(context)
+    assert report.ok, report.message
+    for placed in project.bricks:
+        folder = tmp_path / "fixators" / placed.name
+        assert (folder / "fixator.step").is_file() and (folder / "bom.csv").is_file() and (folder / "fixator.json").is_file()
+    assert all((tmp_path / f).is_file() for f in report.files)
+    assert report.summary["problems"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_example_fixators_pass_checks_on_solution(name, tmp_path):
+    from liquifab.stages import Context, available_stages, resolve, run_stages
+
+    stages = available_stages()
+    if "solve" not in stages:
+        pytest.skip("the solve stage is not available yet")
+    project = _project(name)
+    context = Context(project=project, out_dir=tmp_path, console=None)
+    done = dict(run_stages(context, resolve(["fixator"], stages), stages))
+    assert done["solve"].ok, done["solve"].message
+    assert done["fixator"].ok, done["fixator"].message
