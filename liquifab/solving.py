@@ -1,0 +1,151 @@
+"""Bricks to solver problems, and solutions to files: the glue between ``bricks`` and ``solver``.
+
+    >>> from bricks import BrickSpec, Ring
+    >>> spec = BrickSpec(size=80.0, volume=60000.0, rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in
+    ...                  ("+x", "-x", "+y", "-y", "+z", "-z")])
+    >>> problem = brick_problem(spec)              # doctest: +SKIP
+    >>> result = solve_brick(spec)                 # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from bricks import BrickSpec
+from solver import INNER, OUTER, SolveResult, SolverSettings, geometry, shapes
+from solver.io import ply_bytes, stl_bytes
+from solver.solve import closing_volume, solve, uniform_volume
+
+
+class SolveError(ValueError):
+    """A brick has no acceptable solution; the message carries the numbers."""
+
+
+COARSE_EDGE_FRACTION = 0.1
+"""A brick solve starts on a mesh with edges of size/10: coarse enough to evolve far from the box-shaped
+start without tangling, then refines level by level."""
+
+
+def brick_levels(spec: BrickSpec, settings: SolverSettings) -> int:
+    """Levels from the coarse start (size/10) to the finest edge (``edge_length_mm``, default size/40)."""
+    finest = settings.edge_length_mm or spec.size / 40.0
+    coarse = COARSE_EDGE_FRACTION * spec.size
+    return max(1, 1 + math.ceil(math.log2(coarse / finest) - 1e-9)) if finest < coarse else 1
+
+
+def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volume: float | None = None):
+    """The coarse starting problem for a brick (shell or sheet model) at ``volume`` (None: free)."""
+    settings = settings or SolverSettings()
+    rings = []
+    for geometry in spec.ring_geometries():
+        if spec.model == "shell":
+            rings.append(shapes.BoxRing(geometry.center, geometry.normal, geometry.u_axis, geometry.r_in, geometry.r_out))
+        else:
+            rings.append(shapes.BoxRing(geometry.center, geometry.normal, geometry.u_axis, geometry.r))
+    return shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=COARSE_EDGE_FRACTION * spec.size)
+
+
+def _ring_margin(spec: BrickSpec) -> float:
+    """Distance from the pinning circles within which the wall is set by the rings, not the volume."""
+    thickness = [r.thickness for r in spec.rings if r.thickness > 0]
+    return max(thickness) if thickness else spec.size / 20.0
+
+
+def solve_brick(spec: BrickSpec, settings: SolverSettings | None = None, *,
+                progress: Callable[[str, dict], None] | None = None, should_stop=None) -> SolveResult:
+    """Solve one brick, resolving a named volume first (on the coarse mesh, by continuation)."""
+    settings = settings or SolverSettings()
+    volume = spec.volume
+    problem = brick_problem(spec, settings)
+    start_volume = geometry.volume(problem.vertices, problem.faces)
+    named: dict[str, float] = {}
+    if volume == "zero-pressure" or (volume is None and spec.model == "sheet"):
+        target = None
+    elif volume in ("closing", "uniform"):
+        closing, closing_V = closing_volume(problem, start_volume=start_volume, progress=progress)
+        named["closing_volume_mm3"] = closing
+        target = closing
+        problem = replace(problem, vertices=closing_V)
+        if volume == "uniform":
+            target, uniform_V = uniform_volume(problem, closing=closing, closing_vertices=closing_V,
+                                               margin=_ring_margin(spec), progress=progress)
+            named["uniform_volume_mm3"] = target
+            problem = replace(problem, vertices=uniform_V)
+    else:
+        target = float(volume)
+    result = solve(replace(problem, volume=target), settings, levels=brick_levels(spec, settings), progress=progress,
+                   should_stop=should_stop)
+    if spec.model == "shell" and result.thickness_min is not None and result.thickness_min < 0 and volume != "closing":
+        try:
+            closing, _ = closing_volume(brick_problem(spec, settings), start_volume=start_volume)
+            hint = f"; the closing volume is about {closing:.0f} mm³"
+        except ValueError:
+            hint = ""
+        raise SolveError(f"volume: {result.volume:.0f} mm³ is below the closing volume: the inner and outer surfaces "
+                         f"cross (minimum wall {result.thickness_min:.2f} mm){hint}")
+    return replace(result, levels=result.levels + ((named,) if named else ()))
+
+
+def solution_summary(result: SolveResult, spec: BrickSpec | None = None) -> dict:
+    """The numbers of ``solution.json`` (mm, mm², mm³, 1/mm)."""
+    def number(x):
+        return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else float(x)
+
+    named = next((level for level in result.levels if "closing_volume_mm3" in level), {})
+    summary = {
+        "converged": bool(result.converged),
+        "reason": result.reason,
+        "area_mm2": number(result.area),
+        "area_outer_mm2": number(result.area_outer),
+        "area_inner_mm2": number(result.area_inner),
+        "area_mesh_mm2": number(sum(level.get("area", 0) for level in result.levels[-1:]) if result.levels else None),
+        "volume_mm3": number(result.volume),
+        "mean_curvature_per_mm": number(result.mean_curvature),
+        "pressure_per_mm": number(2 * result.mean_curvature),
+        "mean_curvature_spread_per_mm": number(result.mean_curvature_spread),
+        "inflation_volume_mm3": number(result.inflation_volume),
+        "thickness_min_mm": number(result.thickness_min),
+        "thickness_max_mm": number(result.thickness_max),
+        "thickness_mean_mm": number(result.thickness_mean),
+        "stable": result.stable,
+        "vertices": int(len(result.vertices)),
+        "faces": int(len(result.faces)),
+        "iterations": int(result.iterations),
+        "seconds": round(float(result.seconds), 3),
+        "levels": [{k: (number(v) if isinstance(v, float) else v) for k, v in level.items() if k != "seconds"}
+                   for level in result.levels if "level" in level],
+        **{k: number(v) for k, v in named.items()},
+    }
+    if spec is not None:
+        summary["model"] = spec.model
+        summary["volume_requested"] = spec.volume
+    return summary
+
+
+def cure_distance(result: SolveResult) -> float:
+    """Distance from the brick centre (the UV source) to the farthest point of the inner surface, mm."""
+    inner = np.unique(result.faces[result.face_labels == INNER])
+    ids = inner if len(inner) else np.unique(result.faces[result.face_labels == OUTER])
+    return float(np.linalg.norm(result.vertices[ids], axis=1).max())
+
+
+def write_solution(directory: Path, result: SolveResult, spec: BrickSpec | None = None) -> list[Path]:
+    """``solution.json``, ``solution.ply`` (per-vertex H and thickness, face labels) and ``solution.stl``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    summary = solution_summary(result, spec)
+    summary["cure_distance_mm"] = cure_distance(result)
+    paths = [directory / "solution.json", directory / "solution.ply", directory / "solution.stl"]
+    paths[0].write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    thickness = result.vertex_thickness if result.vertex_thickness is not None else np.full(len(result.vertices), np.nan)
+    paths[1].write_bytes(ply_bytes(result.vertices, result.faces, face_labels=result.face_labels,
+                                   vertex_scalars={"mean_curvature": result.vertex_mean_curvature, "thickness": thickness},
+                                   comment="liquifab solution; labels 0 outer 1 inner 2 wetted 3 closure"))
+    liquid = result.faces[result.face_labels != 3]
+    paths[2].write_bytes(stl_bytes(result.vertices, liquid, name="liquifab liquid body"))
+    return paths

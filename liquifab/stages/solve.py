@@ -1,0 +1,76 @@
+"""The ``solve`` stage: the liquid body of every distinct brick, solved once and rotated into place.
+
+Writes ``solution.json``, ``solution.ply`` and ``solution.stl`` (a single brick) or the same under
+``solutions/<brick>/`` (several bricks), and leaves ``context.cache["solutions"]`` as
+``{brick name: SolveResult}`` in each brick's own frame for the later stages.
+"""
+
+from __future__ import annotations
+
+from liquifab.stages import Context, Stage, StageError, StageReport
+
+
+def _progress_reporter(context: Context, label: str):
+    """A rich progress bar over the refinement levels (iterations shown in the description)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                        TimeElapsedColumn(), console=context.console, transient=True)
+    task = progress.add_task(f"solve {label}", total=None, info="")
+
+    def report(kind: str, data: dict) -> None:
+        if kind == "iteration":
+            progress.update(task, total=data["levels"], completed=data["level"],
+                            info=f"level {data['level'] + 1}/{data['levels']} it {data['iteration']} "
+                                 f"area {data['area']:.6g} force {data['force']:.1e}")
+        elif kind in ("closing", "uniform"):
+            progress.update(task, info=f"{kind} search: V = {data['volume']:.6g} mm³")
+
+    return progress, report
+
+
+def run(context: Context) -> StageReport:
+    from assembly.cache import SolutionCache
+    from liquifab.solving import SolveError, cure_distance, solution_summary, solve_brick, write_solution
+
+    project = context.project
+    settings = project.solver
+    labels = {}
+
+    def solve_one(spec):
+        name = labels.get(spec, "brick")
+        progress, report = _progress_reporter(context, name)
+        with progress:
+            try:
+                return solve_brick(spec, settings, progress=report)
+            except SolveError as error:
+                raise StageError(f"{name}: {error}") from error
+
+    cache = context.cache.get("solution_cache") or SolutionCache(solve_one)
+    context.cache["solution_cache"] = cache
+    solutions = {}
+    files = []
+    summary = {}
+    several = len(project.bricks) > 1
+    for brick in project.bricks:
+        labels[brick.spec.canonical()[0]] = brick.name
+        result = cache.get(brick.spec)
+        if not result.converged:
+            raise StageError(f"{brick.name}: the solve did not converge: {result.reason}")
+        solutions[brick.name] = result
+        directory = context.out_dir / "solutions" / brick.name if several else context.out_dir
+        for path in write_solution(directory, result, brick.spec):
+            files.append(str(path.relative_to(context.out_dir)))
+        numbers = solution_summary(result, brick.spec)
+        prefix = f"{brick.name}." if several else ""
+        for key in ("area_mm2", "volume_mm3", "mean_curvature_per_mm", "inflation_volume_mm3", "thickness_min_mm",
+                    "thickness_max_mm", "thickness_mean_mm", "vertices"):
+            summary[prefix + key] = numbers[key]
+        summary[prefix + "cure_distance_mm"] = cure_distance(result)
+    summary["distinct_solves"] = cache.solves
+    context.cache["solutions"] = solutions
+    return StageReport(files=tuple(files), summary=summary)
+
+
+STAGE = Stage(name="solve", help="Solve the liquid body of every brick (solution.json, .ply, .stl).",
+              requires=(), run=run)

@@ -1,0 +1,267 @@
+"""Multi-level solves: coarse to fine with midpoint refinement, Richardson extrapolation of the area and
+``H``, derived measures (wall thickness, cavity volume) and named target volumes.
+
+    >>> from solver import shapes, solve
+    >>> result = solve(shapes.catenoid(radius=1.0, height=1.0, edge=0.25), levels=3)
+    >>> result.converged, round(result.area, 4)
+    (True, 5.9918)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from solver import geometry as geo
+from solver.newton import solve_level, stability, vertex_mean_curvature
+from solver.problem import Problem
+from solver.refine import refine
+from solver.result import INNER, OUTER, SolveResult
+from solver.settings import SolverSettings
+
+Progress = Callable[[str, dict], None]
+
+
+def _extrapolate(values: list[float]) -> tuple[float, float]:
+    """Richardson extrapolation for an O(h²) quantity on halving meshes: (estimate, error estimate)."""
+    if len(values) == 1:
+        return values[0], math.inf
+    fine, coarse = values[-1], values[-2]
+    estimate = fine + (fine - coarse) / 3.0
+    if len(values) >= 3:
+        previous = coarse + (coarse - values[-3]) / 3.0
+        return estimate, abs(estimate - previous)
+    return estimate, abs(fine - coarse) / 3.0
+
+
+def cavity_volume(problem: Problem, V: np.ndarray, label: int = INNER) -> float:
+    """Volume enclosed by the faces carrying ``label`` (reversed: they face the liquid) and flat discs on
+    their circles: the inflation cavity of a shell."""
+    faces = problem.faces[problem.face_labels == label]
+    if len(faces) == 0:
+        return 0.0
+    closed = -geo.volume(V, faces)
+    # close each boundary loop with a fan from its circle's centre (the disc inside the ring)
+    half = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    key = np.sort(half, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    boundary = half[counts[inverse] == 1]
+    for a, b in boundary:
+        c = problem.vertex_circle[a]
+        if c < 0:
+            continue
+        centre = np.asarray(problem.circles[c].center)
+        # the cavity lies on the side the reversed faces point away from: fan (centre, b, a)
+        closed -= float(centre @ np.cross(V[b], V[a])) / 6.0
+    return abs(closed)
+
+
+def wall_thickness(problem: Problem, V: np.ndarray) -> np.ndarray | None:
+    """Signed distance from every vertex of one free surface to the other (NaN on fixed facets); negative
+    where the surfaces have crossed. None for problems without inner and outer surfaces."""
+    import igl
+
+    outer = problem.faces[problem.face_labels == OUTER]
+    inner = problem.faces[problem.face_labels == INNER]
+    if len(outer) == 0 or len(inner) == 0:
+        return None
+    thickness = np.full(len(V), np.nan)
+    for faces, others in ((inner, outer), (outer, inner)):
+        ids = np.unique(faces)
+        query = V[ids]
+        squared, closest_face, closest = igl.point_mesh_squared_distance(query, V, others)
+        normals = geo.face_vectors(V, others)[closest_face]
+        # both surfaces' normals point out of the liquid: a vertex in front of the other surface crossed it
+        crossed = np.einsum("ij,ij->i", query - closest, normals) > 0
+        distance = np.sqrt(np.maximum(squared, 0.0))
+        thickness[ids] = np.where(crossed, -distance, distance)
+    return thickness
+
+
+def _away_from_rings(problem: Problem, V: np.ndarray, margin: float) -> np.ndarray:
+    """Vertices farther than ``margin`` from every pinning circle (where the wall is free to vary)."""
+    pinned = V[problem.vertex_circle >= 0]
+    if len(pinned) == 0:
+        return np.ones(len(V), bool)
+    from scipy.spatial import cKDTree
+
+    distance, _ = cKDTree(pinned).query(V)
+    return distance > margin
+
+
+def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: int | None = None,
+          progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
+          min_angle_deg: float = 0.5) -> SolveResult:
+    """Solve ``problem`` on ``levels`` meshes (each refining the last), extrapolating area and ``H``.
+
+    ``converged`` holds only when every level reached equilibrium and the estimated relative error of
+    the extrapolated area is within ``settings.tolerance``.
+    """
+    settings = settings or SolverSettings()
+    levels = levels or settings.levels
+    started = time.perf_counter()
+    areas, multipliers, records, history = [], [], [], []
+    iterations = 0
+    stable = None
+    current = problem
+    level_result = None
+    for level in range(levels):
+        if level:
+            current = refine(current)
+
+        def report(record, level=level):
+            history.append({"level": level, **record})
+            if progress is not None:
+                progress("iteration", {"level": level, "levels": levels, **record})
+
+        level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
+                                   should_stop=should_stop, min_angle_deg=min_angle_deg)
+        current = current.with_vertices(level_result.vertices)
+        iterations += level_result.iterations
+        area_now = geo.area(current.vertices, current.faces, current.tension)
+        areas.append(area_now)
+        multipliers.append(level_result.multiplier)
+        records.append({"level": level, "vertices": len(current.vertices), "faces": len(current.faces),
+                        "area": area_now, "multiplier": level_result.multiplier, "iterations": level_result.iterations,
+                        "converged": level_result.converged, "seconds": level_result.seconds})
+        if progress is not None:
+            progress("level", records[-1])
+        if level == 0 and level_result.converged:
+            stable = stability(current, current.vertices, level_result.multiplier)
+        if not level_result.converged:
+            break
+    assert level_result is not None
+    V, F = current.vertices, current.faces
+    area_best, area_error = _extrapolate(areas)
+    multiplier_best, _ = _extrapolate(multipliers)
+    relative_error = area_error / abs(area_best) if area_best else math.inf
+    if not level_result.converged:
+        converged, reason = False, f"level {len(areas) - 1}: {level_result.reason}"
+    elif len(areas) < 2:
+        converged, reason = level_result.converged, "converged (single level: no error estimate)"
+    elif relative_error > settings.tolerance:
+        converged, reason = False, (f"estimated area error {relative_error:.2g} exceeds the tolerance "
+                                    f"{settings.tolerance:g}; use more levels or a finer edge length")
+    else:
+        converged, reason = True, f"converged (estimated relative area error {relative_error:.1e})"
+    vertex_H = vertex_mean_curvature(current, V)
+    free_H = vertex_H[np.isfinite(vertex_H)]
+    spread = float(free_H.max() - free_H.min()) if len(free_H) else 0.0
+    labels = current.face_labels
+    thickness = wall_thickness(current, V)
+    extras = {}
+    if thickness is not None:
+        inner_ids = np.unique(F[labels == INNER])
+        values = thickness[inner_ids]
+        extras = {"thickness_min": float(values.min()), "thickness_max": float(values.max()),
+                  "thickness_mean": float(values.mean()), "vertex_thickness": thickness,
+                  "inflation_volume": cavity_volume(current, V)}
+    free_area = {label: geo.area(V, F[labels == label]) for label in (OUTER, INNER)}
+    scale = area_best / areas[-1] if areas[-1] else 1.0
+    return SolveResult(
+        converged=converged, reason=reason, vertices=V, faces=F, face_labels=labels,
+        area=float(area_best if len(areas) > 1 else areas[-1]),
+        area_outer=float(free_area[OUTER] * scale), area_inner=float(free_area[INNER] * scale),
+        volume=geo.volume(V, F), mean_curvature=0.5 * float(multiplier_best), mean_curvature_spread=spread,
+        vertex_mean_curvature=vertex_H, iterations=iterations, seconds=time.perf_counter() - started,
+        stable=stable, area_extrapolated=float(area_best) if len(areas) > 1 else None,
+        target_volume=problem.volume, levels=tuple(records), history=tuple(history), **extras)
+
+
+def continue_volume(problem: Problem, vertices: np.ndarray, volume: float, **kwargs):
+    """One coarse solve at ``volume`` starting from ``vertices`` (used by the named-volume searches)."""
+    return solve_level(replace(problem, vertices=vertices, volume=volume), **kwargs)
+
+
+def _coarse_measure(problem: Problem, V: np.ndarray, measure: str, margin: float) -> float:
+    t = wall_thickness(problem, V)
+    inner = np.unique(problem.faces[problem.face_labels == INNER])
+    if measure == "min":
+        return float(np.nanmin(t[inner]))
+    away = inner[_away_from_rings(problem, V, margin)[inner]]
+    values = t[away] if len(away) else t[inner]
+    return float(np.nanmax(values) - np.nanmin(values))
+
+
+def closing_volume(problem: Problem, *, start_volume: float, progress: Progress | None = None,
+                   max_solves: int = 30, relative_tolerance: float = 1e-3) -> tuple[float, np.ndarray]:
+    """The smallest volume at which the shell still spans all rings: where the inner and outer surfaces
+    first touch. Continuation on the given (coarse) mesh: step the volume down until the signed minimum
+    wall thickness changes sign, then bisect. Returns (volume, vertices at that volume)."""
+    V = problem.vertices
+    volume = start_volume
+    level = continue_volume(problem, V, volume)
+    if not level.converged:
+        raise ValueError(f"volume {volume:g}: no equilibrium to start the closing-volume search ({level.reason})")
+    V = level.vertices
+    t = _coarse_measure(problem, V, "min", 0)
+    high, high_V = (volume, V) if t > 0 else (None, None)
+    low = None if t > 0 else volume
+    solves = 1
+    factor = 0.8
+    while low is None and solves < max_solves:
+        volume *= factor
+        level = continue_volume(problem, V, volume)
+        solves += 1
+        if not level.converged:
+            low = volume
+            break
+        V = level.vertices
+        t = _coarse_measure(problem, V, "min", 0)
+        if progress:
+            progress("closing", {"volume": volume, "thickness_min": t})
+        if t > 0:
+            high, high_V = volume, V
+        else:
+            low = volume
+    if high is None or low is None:
+        raise ValueError("closing volume: the shell is closed at every volume tried; no closing volume found")
+    while (high - low) > relative_tolerance * high and solves < max_solves:
+        middle = 0.5 * (high + low)
+        level = continue_volume(problem, high_V, middle)
+        solves += 1
+        t = _coarse_measure(problem, level.vertices, "min", 0) if level.converged else -1.0
+        if progress:
+            progress("closing", {"volume": middle, "thickness_min": t})
+        if level.converged and t > 0:
+            high, high_V = middle, level.vertices
+        else:
+            low = middle
+    return high, high_V
+
+
+def uniform_volume(problem: Problem, *, closing: float, closing_vertices: np.ndarray, margin: float,
+                   progress: Progress | None = None, upper_factor: float = 3.0, solves: int = 14) -> tuple[float, np.ndarray]:
+    """The volume of the most even wall: golden-section search of the thickness spread away from the
+    rings, between the closing volume and ``upper_factor`` times it (coarse mesh)."""
+    cache: dict[float, tuple[float, np.ndarray]] = {}
+    state = {"V": closing_vertices}
+
+    def spread(volume: float) -> float:
+        if volume not in cache:
+            level = continue_volume(problem, state["V"], volume)
+            if not level.converged:
+                cache[volume] = (math.inf, state["V"])
+            else:
+                state["V"] = level.vertices
+                cache[volume] = (_coarse_measure(problem, level.vertices, "spread", margin), level.vertices)
+            if progress:
+                progress("uniform", {"volume": volume, "spread": cache[volume][0]})
+        return cache[volume][0]
+
+    golden = (math.sqrt(5) - 1) / 2
+    a, b = closing * 1.001, closing * upper_factor
+    c, d = b - golden * (b - a), a + golden * (b - a)
+    for _ in range(solves):
+        if spread(c) < spread(d):
+            b, d = d, c
+            c = b - golden * (b - a)
+        else:
+            a, c = c, d
+            d = a + golden * (b - a)
+    best = min(cache, key=lambda v: cache[v][0])
+    return best, cache[best][1]
