@@ -43,11 +43,11 @@ def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volum
     """The coarse starting problem for a brick (shell or sheet model) at ``volume`` (None: free)."""
     settings = settings or SolverSettings()
     rings = []
-    for geometry in spec.ring_geometries():
+    for ring in spec.ring_geometries():
         if spec.model == "shell":
-            rings.append(shapes.BoxRing(geometry.center, geometry.normal, geometry.u_axis, geometry.r_in, geometry.r_out))
+            rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r_in, ring.r_out))
         else:
-            rings.append(shapes.BoxRing(geometry.center, geometry.normal, geometry.u_axis, geometry.r))
+            rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r))
     return shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=COARSE_EDGE_FRACTION * spec.size)
 
 

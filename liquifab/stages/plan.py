@@ -83,6 +83,7 @@ def run(context: Context) -> StageReport:
 
     known = dict(context.cache.get("solutions") or {})
     solutions = _solutions_for(placements, project.bricks, known)
+    context.cache["plan"] = (plan, placements, solutions)  # the rig stage writes one program per step
     builder, why = _fixator_builder(project, context.console)
     collisions = None
     try:
