@@ -261,7 +261,8 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
     t3 = time.perf_counter()
     bom = bill_of_materials(lay, tuple(parts))
     return Fixator(parts=tuple(parts), checks=checks, bom=bom, ports=dict(lay.ports),
-                   settings={"printer": settings.__dict__, "fixator": config.model_dump(), "knife_height_mm": lay.rings[0].knife_h,
-                             "flange_height_mm": lay.c, "pin_zone_mm": lay.pin_zone, "held_faces": [f.value for f in lay.held_faces],
+                   settings={"printer": settings.__dict__, "fixator": config.model_dump(),
+                             "knife_height_mm": lay.rings[0].knife_h, "flange_height_mm": lay.c,
+                             "pin_zone_mm": lay.pin_zone, "held_faces": [f.value for f in lay.held_faces],
                              "panels": [f.value for f in lay.panel_faces]},
                    timings={"model_s": t1 - t0, "checks_s": t2 - t1, "reference_s": t3 - t2})

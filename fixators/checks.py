@@ -85,7 +85,8 @@ def clearance(mesh: trimesh.Trimesh, hw_points: np.ndarray, liquid, exempt_ring=
         Q = Q[annulus_distance(Q, exempt_ring) >= pin_zone]
     if len(Q):
         lo, hi = mesh.bounds
-        near = np.all((Q > lo - abs(best[0]) - 1.0) & (Q < hi + abs(best[0]) + 1.0), axis=1) if np.isfinite(best[0]) else slice(None)
+        reach = abs(best[0]) + 1.0
+        near = np.all((Q > lo - reach) & (Q < hi + reach), axis=1) if np.isfinite(best[0]) else slice(None)
         Qn = Q[near]
         if len(Qn):
             Vh = np.ascontiguousarray(mesh.vertices, dtype=float)

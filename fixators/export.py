@@ -29,7 +29,8 @@ def _step(fixator: Fixator, path: Path) -> None:
     children = []
     for part in fixator.parts:
         shape = part.solid
-        shape = shape if isinstance(shape, bd.Compound) else bd.Compound([shape] if not hasattr(shape, "solids") else list(shape.solids()))
+        if not isinstance(shape, bd.Compound):
+            shape = bd.Compound(list(shape.solids()))
         shape.label = part.name
         alpha = 0.5 if not part.printed else 1.0
         shape.color = bd.Color(*part.color, alpha)
@@ -41,7 +42,8 @@ def _step(fixator: Fixator, path: Path) -> None:
     text = re.sub(rb"FILE_NAME\('([^']*)','[^']*'", rb"FILE_NAME('\1','" + FIXED_TIMESTAMP.encode() + b"'", text, count=1)
     # Assembly-usage ids come from a process-wide counter: number them in file order.
     counter = iter(range(1, 1 << 30))
-    text = re.sub(rb"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('[^']*'", lambda m: b"NEXT_ASSEMBLY_USAGE_OCCURRENCE('%d'" % next(counter), text)
+    text = re.sub(rb"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('[^']*'",
+                  lambda m: b"NEXT_ASSEMBLY_USAGE_OCCURRENCE('%d'" % next(counter), text)
     path.write_bytes(canonical_styling(text))
 
 

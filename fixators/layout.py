@@ -260,7 +260,8 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
                 f"{config.fastener} screws (need {r_screw + insert_r + wall:g} mm around the centre inside the panel)")
         spots = [(uv[0] + r_screw * math.cos(math.radians(t)), uv[1] + r_screw * math.sin(math.radians(t))) for t in best[1]]
         if boss_angle is not None:
-            spots.append((uv[0] + r_boss * math.cos(math.radians(boss_angle)), uv[1] + r_boss * math.sin(math.radians(boss_angle))))
+            theta = math.radians(boss_angle)
+            spots.append((uv[0] + r_boss * math.cos(theta), uv[1] + r_boss * math.sin(theta)))
         placed.setdefault(g.face, []).extend(spots)
         rings.append(RingLayout(
             index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=s, f=f,

@@ -141,7 +141,8 @@ class FixatorConfig(BaseModel):
         default=None, description="Ring carrying the polymer inlet channel. Default: the first held ring.")
     inflation_ring: RingLabel | None = Field(
         default=None, description="Ring whose bore carries the inflation port plug. Default: a held ring other than the "
-                                  "illumination ring (the one opposite it if possible); the illumination ring if it is the only one.")
+                                  "illumination ring (the one opposite it if possible); the illumination ring if it is "
+                                  "the only one.")
     illumination_ring: RingLabel | None = Field(
         default=None, description="Ring through which the UV source enters, closed by the sealing plug. Default: the held "
                                   "ring with the largest r_in, not the inlet ring when there is a choice.")

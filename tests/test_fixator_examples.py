@@ -1,10 +1,12 @@
 """The three example projects: every brick's fixator passes its checks; the stage writes the files.
 
-The liquid is the real solution when the solve stage exists (slow, marked), else the fast stand-in body.
+The fast tests use the stand-in body. The end-to-end tests on the real solution (solve stage, minutes per
+example) run when ``LIQUIFAB_E2E=1`` is set, e.g. ``LIQUIFAB_E2E=1 pytest -m slow tests/test_fixator_examples.py``.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -53,6 +55,8 @@ def test_stage_writes_files_per_brick(tmp_path):
 def test_example_fixators_pass_checks_on_solution(name, tmp_path):
     from liquifab.stages import Context, available_stages, resolve, run_stages
 
+    if os.environ.get("LIQUIFAB_E2E") != "1":
+        pytest.skip("end-to-end on the real solution: set LIQUIFAB_E2E=1")
     stages = available_stages()
     if "solve" not in stages:
         pytest.skip("the solve stage is not available yet")
