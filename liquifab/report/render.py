@@ -103,7 +103,10 @@ def thickness_map(model: LiquidModel, path: Path, *, title: str | None = None, c
     mappable = plt.cm.ScalarMappable(norm=norm, cmap=colormap)
     bar = fig.colorbar(mappable, ax=[ax1, ax2], shrink=0.7, pad=0.02, fraction=0.03)
     bar.set_label("wall thickness (mm)")
-    fig.suptitle(title or f"{model.name}: wall thickness {low:.2f}–{high:.2f} mm (grey: wetted annuli)", fontsize=12)
+    t_min = model.numbers.get("thickness_min_mm", low)
+    t_max = model.numbers.get("thickness_max_mm", high)
+    fig.suptitle(title or f"{model.name}: wall thickness {t_min:.2f}–{t_max:.2f} mm (colours: per-face mean; grey: "
+                 f"wetted annuli)", fontsize=12)
     fig.savefig(path, metadata=PNG_META)
     plt.close(fig)
     return Path(path)

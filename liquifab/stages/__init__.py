@@ -27,7 +27,7 @@ __all__ = [
     "existing_stage_names", "load_stage", "missing_requirements", "resolve", "run_stages",
 ]
 
-STAGE_ORDER: tuple[str, ...] = ("solve", "fixator", "plan", "rig")
+STAGE_ORDER: tuple[str, ...] = ("solve", "fixator", "plan", "rig", "report")
 """Every stage name this version knows, in build order."""
 
 STAGE_HELP: dict[str, str] = {
@@ -35,6 +35,7 @@ STAGE_HELP: dict[str, str] = {
     "fixator": "Design the fixator hardware for every brick (STEP, STL/3MF, bill of materials).",
     "plan": "Plan the assembly order of the bricks and check shared faces.",
     "rig": "Write the rig firmware settings and process programs.",
+    "report": "Render thickness maps, sections and plots, and write the self-contained report.html.",
 }
 """One-line help of each stage, shown without importing the stage module (keeps ``--help`` fast)."""
 

@@ -1,0 +1,156 @@
+"""Stage ``report``: pictures of every distinct solved brick and the self-contained ``report.html``.
+
+Writes, for a single brick, ``thickness.png``, ``section.png``, ``convergence.png``, ``liquid.glb`` (and
+``fixator.png`` when the fixator stage wrote part STLs) next to the solution; for several bricks the same
+under ``report/<brick>/`` (one set per distinct shape). ``report.html`` embeds the pictures (data URIs), lists
+the checks and verdicts of every stage that ran before it, the key numbers, and links every file of the
+output folder. Runs last in ``build``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+from liquifab.stages import STAGE_HELP, Context, Stage, StageError, StageReport
+
+
+def _solution_checks(name: str, model, result, project) -> list:
+    from liquifab.report.html import Check
+
+    checks = [Check(name, "solve converged", "pass" if result.converged else "fail", result.reason)]
+    if result.target_volume:
+        error = abs(result.volume - result.target_volume) / result.target_volume
+        allowed = getattr(project.solver, "volume_tolerance", 1e-9)
+        checks.append(Check(name, "volume error", "pass" if error <= max(allowed, 1e-9) else "fail",
+                            f"|V − V₀| / V₀ = {error:.1e} (allowed {allowed:g}); V = {result.volume:.6g} mm³"))
+    if result.thickness_min is not None:
+        checks.append(Check(name, "wall closed (inner and outer surfaces apart)",
+                            "pass" if result.thickness_min > 0 else "fail",
+                            f"wall {result.thickness_min:.3g}–{result.thickness_max:.3g} mm, mean {result.thickness_mean:.3g} mm"))
+    checks.append(Check(name, "mean curvature constant", "info",
+                        f"H = {result.mean_curvature:.6g} /mm, spread over free vertices {result.mean_curvature_spread:.2g} /mm"))
+    if result.stable is not None:
+        checks.append(Check(name, "stable equilibrium", "pass" if result.stable else "fail",
+                            "no descent direction of the constrained Hessian" if result.stable else "a descent direction exists"))
+    return checks
+
+
+def _fixator_checks(out_dir: Path, files: tuple[str, ...]) -> list:
+    from liquifab.report.html import Check
+
+    checks = []
+    for rel in files:
+        if not rel.endswith("fixator.json"):
+            continue
+        data = json.loads((out_dir / rel).read_text(encoding="utf-8"))
+        subject = Path(rel).parent.name if "/" in rel else "fixator"
+        clearance = data.get("clearance", {})
+        if clearance:
+            checks.append(Check(subject, "clearance to the liquid body", "pass" if clearance.get("ok") else "fail",
+                                f"min {clearance.get('min_mm')} mm (margin {clearance.get('margin_mm')} mm) at "
+                                f"{clearance.get('part')}"))
+        uv = data.get("uv_line_of_sight", {})
+        if uv:
+            checks.append(Check(subject, "UV line of sight", "pass" if uv.get("ok") else "fail",
+                                f"clear radius {uv.get('clear_radius_mm')} mm"))
+        parts = data.get("parts", {})
+        if parts:
+            bad = [n for n, p in parts.items() if not (p.get("watertight") and p.get("wall_ok") and p.get("fits_build_volume"))]
+            checks.append(Check(subject, "printed parts watertight, above min wall, fit the printer",
+                                "fail" if bad else "pass", ", ".join(bad) if bad else f"{len(parts)} parts"))
+        for problem in data.get("problems", []):
+            checks.append(Check(subject, "problem", "fail", problem))
+    return checks
+
+
+def run(context: Context) -> StageReport:
+    from liquifab.report.html import Check, Picture, report_html
+    from liquifab.report.model import from_result
+    from liquifab.report.pictures import brick_pictures, fixator_parts_from_stl
+    from liquifab.solving import solution_summary
+
+    project = context.project
+    out = context.out_dir
+    solutions = context.cache.get("solutions") or {}
+    if not solutions:
+        raise StageError("report: no solved liquid body (run the solve stage first)")
+    started = time.perf_counter()
+    bricks = [b for b in project.bricks if b.name in solutions]
+    several = len(project.bricks) > 1
+    seen, distinct = set(), []
+    for brick in bricks:  # one set of pictures per distinct shape
+        key = brick.spec.canonical()[0]
+        if key not in seen:
+            seen.add(key)
+            distinct.append(brick)
+    files: list[str] = []
+    pictures: list[Picture] = []
+    glb = None
+    checks: list = []
+    numbers = []
+    models = {}
+    for brick in distinct:
+        result = solutions[brick.name]
+        model = from_result(result, brick.name, numbers=solution_summary(result, brick.spec))
+        models[brick.name] = model
+        directory = out / "report" / brick.name if several else out
+        for caption, path in brick_pictures(model, directory):
+            rel = str(path.relative_to(out))
+            files.append(rel)
+            if path.suffix == ".png":
+                pictures.append(Picture(caption, path, rel))
+            elif glb is None:
+                glb = (rel, path)
+    for brick in bricks:
+        checks += _solution_checks(brick.name, models.get(brick.name) or from_result(solutions[brick.name]),
+                                   solutions[brick.name], project)
+    fixator_report = context.reports.get("fixator")
+    if fixator_report is not None and fixator_report.files:
+        checks += _fixator_checks(out, fixator_report.files)
+        first = distinct[0]
+        prefix = "" if not several else f"fixators/{first.name}/"
+        stls = [out / f for f in fixator_report.files if f.endswith(".stl") and f.startswith(prefix)
+                and (several or "/" not in f) and Path(f).name != "solution.stl"]
+        if stls:
+            from liquifab.report.render import fixator_picture
+
+            directory = out / "report" / first.name if several else out
+            path = fixator_picture(fixator_parts_from_stl(stls), models[first.name], directory / "fixator.png",
+                                   title=f"{first.name}: fixator with the liquid body (near panels left out)")
+            files.append(str(path.relative_to(out)))
+            pictures.append(Picture(f"{first.name}: fixator with the liquid body", path, files[-1]))
+    if (out / "build-order.png").is_file():
+        pictures.append(Picture("assembly plan: bricks coloured by build step", out / "build-order.png", "build-order.png"))
+    stages = []
+    for name, report in context.reports.items():
+        status = "skipped" if report.skipped else "ok" if report.ok else "failed"
+        stages.append((name, status, report.message, report.summary))
+        if name == "solve":
+            continue
+        verdict = "not checked" if report.skipped else "pass" if report.ok else "fail"
+        checks.append(Check(f"stage {name}", "stage result", verdict, report.message or status))
+    for name, model in models.items():
+        keys = ("area_mm2", "area_outer_mm2", "area_inner_mm2", "volume_mm3", "mean_curvature_per_mm",
+                "pressure_per_mm", "inflation_volume_mm3", "thickness_min_mm", "thickness_max_mm", "thickness_mean_mm",
+                "closing_volume_mm3", "uniform_volume_mm3", "vertices", "faces", "iterations", "seconds")
+        numbers.append((f"solution of {name}", {k: model.numbers[k] for k in keys if k in model.numbers}))
+    files.append("report.html")
+    produced = sorted({str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} | set(files)
+                      | {"project.toml", "summary.json", "summary.md"})
+    source = getattr(project, "source", "project")
+    page = report_html(title=f"LiquiFab report: {Path(str(source)).name}",
+                       subtitle=f"{len(project.bricks)} brick(s); stages: {', '.join(context.reports) or 'none'}",
+                       stages=stages, checks=checks, pictures=pictures, files=produced, glb=glb, numbers=numbers)
+    (out / "report.html").write_text(page, encoding="utf-8")
+    failed = [c for c in checks if c.verdict == "fail"]
+    seconds = time.perf_counter() - started
+    summary = {"pictures": len(pictures), "checks passed": sum(1 for c in checks if c.verdict == "pass"),
+               "checks failed": len(failed), "render time (s)": round(seconds, 2) if math.isfinite(seconds) else None}
+    return StageReport(files=tuple(files), summary=summary)
+
+
+STAGE = Stage(name="report", help=STAGE_HELP.get("report", "Render pictures and write the self-contained report.html."),
+              requires=("solve",), run=run)
