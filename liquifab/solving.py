@@ -32,6 +32,10 @@ COARSE_EDGE_FRACTION = 0.1
 start without tangling, then refines level by level."""
 
 
+SEARCH_START_FRACTION = 0.12
+"""Named-volume searches start at this fraction of the cube volume (the paper's 60 ml in 512 ml)."""
+
+
 def brick_levels(spec: BrickSpec, settings: SolverSettings) -> int:
     """Levels from the coarse start (size/10) to the finest edge (``edge_length_mm``, default size/40)."""
     finest = settings.edge_length_mm or spec.size / 40.0
@@ -63,7 +67,8 @@ def solve_brick(spec: BrickSpec, settings: SolverSettings | None = None, *,
     settings = settings or SolverSettings()
     volume = spec.volume
     problem = brick_problem(spec, settings)
-    start_volume = geometry.volume(problem.vertices, problem.faces)
+    # a search starts where the shell is comfortably closed but far from the box-shaped start
+    start_volume = min(geometry.volume(problem.vertices, problem.faces), SEARCH_START_FRACTION * spec.size**3)
     named: dict[str, float] = {}
     if volume == "zero-pressure" or (volume is None and spec.model == "sheet"):
         target = None

@@ -194,7 +194,11 @@ def closing_volume(problem: Problem, *, start_volume: float, progress: Progress 
     wall thickness changes sign, then bisect. Returns (volume, vertices at that volume)."""
     V = problem.vertices
     volume = start_volume
-    level = continue_volume(problem, V, volume)
+    for _ in range(4):
+        level = continue_volume(problem, V, volume)
+        if level.converged:
+            break
+        volume *= 0.7
     if not level.converged:
         raise ValueError(f"volume {volume:g}: no equilibrium to start the closing-volume search ({level.reason})")
     V = level.vertices
