@@ -277,6 +277,8 @@ def make_app() -> typer.Typer:
         app.command(name, help=help_text)(_stage_command(name))
     if rig_app is not None:
         app.add_typer(rig_app, name="rig", help="Rig tools: send a program to a rig, simulate a rig, write programs.")
+    if importlib.util.find_spec("liquifab.report.cli") is not None:  # sweep, compare (pictures and reports)
+        importlib.import_module("liquifab.report.cli").register_report_commands(app)
     return app
 
 
