@@ -22,7 +22,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from bricks.faces import Face, Vector
-from bricks.rotations import ROTATIONS, CubeRotation
+from bricks.rotations import IDENTITY, ROTATIONS, CubeRotation
 
 NamedVolume = Literal["closing", "uniform", "zero-pressure"]
 NAMED_VOLUMES: tuple[str, ...] = ("closing", "uniform", "zero-pressure")
@@ -206,7 +206,8 @@ class BrickSpec(BaseModel):
         form, so bricks equal up to rotation can be solved once.
         """
         best: tuple | None = None
-        for rotation in ROTATIONS:
+        # identity first: a brick that is already canonical keeps its own frame (and its solution's vertices)
+        for rotation in (IDENTITY, *ROTATIONS):
             candidate = self.rotated(rotation)
             key = tuple(r.sort_key() for r in candidate.rings)
             if best is None or key < best[0]:
