@@ -363,11 +363,36 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
     return replace(problem, vertex_circle=circle, fixed=fixed)
 
 
-def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = None) -> Problem:
+def _onto_p_level_set(V: np.ndarray, movable: np.ndarray, size: float, steps: int = 30) -> np.ndarray:
+    """Project ``V[movable]`` onto ``cos 2πx/a + cos 2πy/a + cos 2πz/a = 0`` (Newton along the gradient).
+
+    On a cell face the gradient has no normal component, so sliding vertices stay in their planes."""
+    k = 2 * np.pi / size
+    V = V.copy()
+    for _ in range(steps):
+        x = V[movable]
+        f = np.cos(k * x).sum(axis=1)
+        g = -k * np.sin(k * x)
+        V[movable] = x - (f / np.maximum(np.einsum("ij,ij->i", g, g), 1e-300))[:, None] * g
+    return V
+
+
+def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = None,
+                   smoothing_passes: int = 200) -> Problem:
     """One cubic cell of the Schwarz P surface: a tube junction whose six boundary loops slide on the
-    cell faces (90° contact), closed by virtual caps, with the labyrinth volume ``size³/2``."""
+    cell faces (90° contact), closed by virtual caps, with the labyrinth volume ``size³/2``.
+
+    The mesh is built as an inset box with six tunnels (radius ``radius``, default the level set's trace
+    ≈ 0.245 a) and then moved onto the level set ``Σ cos 2πxᵢ/a = 0`` (within about 1 % of P in area),
+    with ``smoothing_passes`` of tangential vertex averaging re-projected onto the level set so that the
+    solver starts from an even mesh. From the box itself the Newton iteration does not find P: the
+    tunnels pinch off on the way (measured: edge 0.1, radius 0.3 or 0.245)."""
+    from dataclasses import replace
+
+    from solver.newton import tangential_smoothing
+
     half = size / 2
-    radius = radius or 0.3 * size
+    radius = radius or 0.245 * size
     rings = []
     for axis in range(3):
         for sign in (1, -1):
@@ -390,7 +415,10 @@ def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = 
         plane_of[loop] = index
         fixed[loop] = False
         circle[loop] = -1
-    from dataclasses import replace
-
-    return replace(sheet, fixed=fixed, vertex_circle=circle, vertex_plane=plane_of, planes=tuple(planes), circles=(),
-                   volume=size**3 / 2, name="Schwarz P cell")
+    problem = replace(sheet, fixed=fixed, vertex_circle=circle, vertex_plane=plane_of, planes=tuple(planes), circles=(),
+                      volume=size**3 / 2, name="Schwarz P cell")
+    movable = ~fixed
+    V = _onto_p_level_set(problem.vertices, movable, size)
+    for _ in range(smoothing_passes):
+        V = _onto_p_level_set(tangential_smoothing(problem, V), movable, size, steps=3)
+    return problem.with_vertices(V)

@@ -134,3 +134,37 @@ def test_free_drop_is_a_sphere(volume):
     assert _rel(result.volume, volume) <= VOLUME_RTOL
     distance = np.linalg.norm(result.vertices - result.vertices.mean(axis=0), axis=1)
     assert (distance.max() - distance.min()) / r <= SHAPE_RTOL
+
+
+SCHWARZ_P_EDGE = 0.1
+"""Coarse edge of the P cell (a = 1); 0.15 reaches the area too (measured -2.8e-7) but its three-level
+error estimate, 1.2e-4, is just above the solver's default 1e-4 tolerance, so the solve says "not converged"."""
+
+
+@pytest.mark.slow
+def test_schwarz_p_cell_area():
+    """Sliding-plane problem: six loops slide on the cell faces, labyrinth volume a³/2, H = 0 by symmetry."""
+    result = solve(shapes.schwarz_p_cell(size=1.0, edge=SCHWARZ_P_EDGE), levels=LEVELS)
+    assert result.converged, result.reason
+    assert _rel(result.area, SCHWARZ_P_AREA) <= SCHWARZ_P_RTOL, result.area
+    assert abs(result.mean_curvature) <= H_ATOL, result.mean_curvature
+    assert _rel(result.volume, 0.5) <= VOLUME_RTOL
+    # the loops stay on the cell faces (|coordinate| ≤ a/2) and the surface inside the cell
+    assert np.abs(result.vertices).max() <= 0.5 + 1e-12
+
+
+def test_schwarz_p_cell_starts_on_the_level_set():
+    """The builder's start: sliding vertices in their planes, free vertices on Σ cos 2πxᵢ = 0, area within
+    2 % of P (the level set is only an approximation of P)."""
+    problem = shapes.schwarz_p_cell(size=1.0, edge=0.15)
+    problem.check()
+    V = problem.vertices
+    for index, plane in enumerate(problem.planes):
+        on = problem.vertex_plane == index
+        assert on.sum() >= 8
+        assert np.abs((V[on] - np.asarray(plane.point)) @ np.asarray(plane.normal)).max() <= 1e-12
+    movable = ~problem.fixed
+    assert np.abs(np.cos(2 * np.pi * V[movable]).sum(axis=1)).max() <= 1e-9
+    from solver import geometry as geo
+
+    assert _rel(geo.area(V, problem.faces, problem.tension), SCHWARZ_P_AREA) <= 0.02
