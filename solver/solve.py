@@ -25,6 +25,11 @@ from solver.settings import SolverSettings
 
 Progress = Callable[[str, dict], None]
 
+EXTRA_LEVELS = 2
+"""Levels a solve may add beyond ``levels`` when the area error estimate misses the tolerance."""
+MAX_FACES = 800_000
+"""No automatic refinement beyond this many faces (about 1.5 GB of solver memory)."""
+
 
 def _extrapolate(values: list[float]) -> tuple[float, float]:
     """Richardson extrapolation for an O(h²) quantity on halving meshes: (estimate, error estimate)."""
@@ -98,8 +103,9 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
           min_angle_deg: float = 0.5) -> SolveResult:
     """Solve ``problem`` on ``levels`` meshes (each refining the last), extrapolating area and ``H``.
 
-    ``converged`` holds only when every level reached equilibrium and the estimated relative error of
-    the extrapolated area is within ``settings.tolerance``.
+    When the estimated error of the extrapolated area still exceeds ``settings.tolerance`` after
+    ``levels`` levels, up to :data:`EXTRA_LEVELS` more are added (within :data:`MAX_FACES`).
+    ``converged`` holds only when every level reached equilibrium and the estimate is within the tolerance.
     """
     settings = settings or SolverSettings()
     levels = levels or settings.levels
@@ -109,7 +115,8 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
     stable = None
     current = problem
     level_result = None
-    for level in range(levels):
+    level = 0
+    while True:
         if level:
             current = refine(current)
 
@@ -134,6 +141,13 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
             stable = stability(current, current.vertices, level_result.multiplier)
         if not level_result.converged:
             break
+        level += 1
+        if level >= levels:
+            # the tolerance decides: refine further (within a mesh budget) while the estimate misses it
+            estimate, error = _extrapolate(areas)
+            if (len(areas) < 2 or error / abs(estimate) <= settings.tolerance or level >= levels + EXTRA_LEVELS
+                    or 4 * len(current.faces) > MAX_FACES):
+                break
     assert level_result is not None
     V, F = current.vertices, current.faces
     area_best, area_error = _extrapolate(areas)
