@@ -305,12 +305,14 @@ _MARK = "@@LQF"
 
 def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool, energy_tolerance: float,
             max_hessian_steps: int, area_tolerance: float | None, has_body: bool, average: bool,
-            equiangulate: bool) -> str:
+            equiangulate: bool, coarse_iterations: int = 0, tiny_edge: float | None = None) -> str:
     press = "body[1].pressure" if has_body else "0"
     vol = "body[1].volume" if has_body else "0"
     g_half = max(iterations_per_level // 2, 0)
     g_rest = max(iterations_per_level - g_half, 0)
-    tidy = ("V; " if average else "") + ("u; " if equiangulate else "")
+    # tiny-edge deletion before averaging: equiangulation plus averaging can collapse triangles into
+    # needles (edges ~1e-3 of the mean on a brick shell) that block the Newton steps
+    tidy = ("t lqf_tiny; " if tiny_edge else "") + ("V; " if average else "") + ("u; " if equiangulate else "")
     lines = [
         "quiet on",
         # the default hessian_normal mode moves vertices only along the surface normal and so never
@@ -328,6 +330,7 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
         "lqf_gold := 0",
         "lqf_gchange := 0",
         "lqf_newton := 0",
+        f"lqf_tiny := {(tiny_edge or 0.0)!r}",
         "lqf_relax := {",
         "  lqf_steps := 0;",
         f"  if {iterations_per_level} > 0 then {{ g {g_half}; {tidy} g {g_rest}; }};",
@@ -362,6 +365,12 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
         "lqf_newton;",
         "}",
     ]
+    if coarse_iterations > 0:
+        # a start far from equilibrium (a box-shaped brick shell): conjugate-gradient steps in blocks of 50
+        # with averaging / equiangulation between them, before any Newton step sees the coarse mesh
+        blocks = -(-coarse_iterations // 50)
+        lines += ["conj_grad on",
+                  f"for ( lqf_ii := 1 ; lqf_ii <= {blocks} ; lqf_ii += 1 ) {{ g 50; {tidy}}}"]
     for level in range(refine_levels + 1):
         body = [f"lqf_level := {level};", "lqf_relax;", "lqf_report;"]
         if level > 0:
@@ -369,7 +378,7 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
                      "then lqf_done := 1; };"]
         body += ["lqf_prev := total_energy;"]
         if level < refine_levels:
-            body += ["if lqf_done == 0 then r;"]
+            body += ["if lqf_done == 0 then { r; lqf_tiny := lqf_tiny / 2; };"]
         lines.append("if lqf_done == 0 then { " + " ".join(body) + " }")
     lines += [
         f'printf "{_MARK} FINAL %.17g %.17g %.17g %d %d %.6g\\n", total_energy, {vol}, {press}, lqf_ok, lqf_done, clock',
@@ -413,7 +422,8 @@ def _parse(stdout: str):
 def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_level: int = 20, use_hessian: bool = True,
                 timeout_s: float = 600, workdir: str | os.PathLike | None = None, energy_tolerance: float = 1e-10,
                 max_hessian_steps: int = 30, area_tolerance: float | None = None, average: bool = True,
-                equiangulate: bool = True, processes: int = 1) -> EvolverResult:
+                equiangulate: bool = True, processes: int = 1, coarse_iterations: int = 0,
+                tiny_edge: float | None = None) -> EvolverResult:
     """Solve ``problem`` with Surface Evolver and read the final surface back.
 
     ``refine_levels`` is the maximal number of ``r`` refinements (each splits every facet in four);
@@ -423,7 +433,11 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
     steps (``g 10`` blocks if ``use_hessian`` is False) until the energy changes by less than
     ``energy_tolerance`` relative. ``converged`` is True only when every level met that tolerance and, if
     ``area_tolerance`` was given, the area estimate met it too. ``workdir`` keeps the datafile, script and
-    log (a temporary directory otherwise). Raises :class:`EvolverNotFound` without the binary and
+    log (a temporary directory otherwise). ``coarse_iterations`` conjugate-gradient ``g`` steps (blocks of 50
+    with ``V`` / ``u``) run once on the level-0 mesh first: needed when the start is far from equilibrium
+    (brick shells start box-shaped; without them ``hessian_seek`` on the coarse mesh stalls ~8 % above the
+    minimum area). ``tiny_edge`` (a length at level 0, halved per level) deletes shorter edges (``t``)
+    before each averaging. Raises :class:`EvolverNotFound` without the binary and
     :class:`EvolverFailed` on a crash, a timeout or unparseable output.
     """
     exe = evolver_executable()
@@ -433,7 +447,7 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
     script = _script(refine_levels=refine_levels, iterations_per_level=iterations_per_level, use_hessian=use_hessian,
                      energy_tolerance=energy_tolerance, max_hessian_steps=max_hessian_steps,
                      area_tolerance=area_tolerance, has_body=problem.volume is not None, average=average,
-                     equiangulate=equiangulate)
+                     equiangulate=equiangulate, coarse_iterations=coarse_iterations, tiny_edge=tiny_edge)
     tmp = None
     if workdir is None:
         tmp = tempfile.TemporaryDirectory(prefix="liquifab-evolver-")
