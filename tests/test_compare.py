@@ -77,6 +77,7 @@ def test_rigid_motion_of_an_asymmetric_body_is_recovered(asymmetric, axis, degre
     ext = result.stats["external_surface"]
     assert ext["max_abs_mm"] < 0.15  # noise of 0.02 mm per coordinate, nothing else
     assert len(result.circles) == 5 and max(c["max_abs_mm"] for c in result.circles) < 0.15
+    assert "warning" not in result.stats and result.stats["coverage_of_outer_surface"] > 0.95
 
 
 def test_a_local_bump_is_measured_and_does_not_pull_the_fit(asymmetric):

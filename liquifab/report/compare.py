@@ -338,9 +338,19 @@ def compare(scan_V: np.ndarray, scan_F: np.ndarray, model: LiquidModel, *, trim:
                  ("+x", "-x", "+y", "-y", "+z", "-z") else 6)
     result_stats = {"external_surface": external_stats, "all_surfaces": stats(deviation),
                     "scan": {"vertices": int(len(scan_V)), "faces": int(len(scan_F))}}
-    if alignment.rms > 0.05 * float(np.ptp(model.vertices, axis=0).max()):
-        result_stats["warning"] = (f"poor alignment: RMS distance {alignment.rms:.2f} mm after ICP; "
-                                   f"is this a scan of this brick?")
+    size = float(np.ptp(model.vertices, axis=0).max())
+    outer_ids = np.unique(model.faces[model.labels == OUTER])
+    reach, _, _ = scan_target.closest(model.vertices[outer_ids])
+    near = max(0.025 * size, 3.0 * alignment.rms)
+    coverage = float(np.mean(reach <= near)) if len(outer_ids) else 0.0
+    result_stats["coverage_of_outer_surface"] = round(coverage, 4)
+    problems = []
+    if coverage < 0.5:
+        problems.append(f"the scan covers only {100 * coverage:.0f} % of the model's outer surface (within {near:.1f} mm)")
+    if alignment.rms > 0.05 * size:
+        problems.append(f"RMS distance {alignment.rms:.2f} mm after ICP")
+    if problems:
+        result_stats["warning"] = f"poor alignment: {'; '.join(problems)}; is this a scan of this brick?"
     return CompareResult(alignment=alignment, scan_vertices=moved, scan_faces=scan_F, deviation=deviation,
                          external=external, circles=tuple(circles), stats=result_stats)
 
