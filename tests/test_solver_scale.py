@@ -32,7 +32,7 @@ def test_bridge_in_mm_and_in_m():
     problem = shapes.liquid_bridge(radius=10.0, length=20.0, volume=7539.823, edge=3.5)
     mm = solve(problem, levels=2)
     m = solve(problem.scaled(MM_TO_M), levels=2)
-    assert len(mm.levels) == 2
+    assert len(mm.levels) == len(m.levels) >= 2
     _assert_same(mm, m, 20.0)
 
 
