@@ -18,7 +18,6 @@ _PARTS = ((OUTER, "outer_free_surface", (0.95, 0.65, 0.20)), (INNER, "inner_free
 
 def glb_bytes(model: LiquidModel) -> bytes:
     import matplotlib
-
     import trimesh
 
     colormap = matplotlib.colormaps["turbo"]

@@ -329,7 +329,7 @@ def sweep_plots(rows: Sequence[dict], path: Path, *, parameter: str, label: str,
 
 
 def fixator_picture(parts: Sequence[tuple[str, np.ndarray, np.ndarray, tuple[float, float, float]]], liquid: LiquidModel,
-                    path: Path, *, hide_side: np.ndarray = np.array([1.0, 1.0, 1.0]), dpi: int = 110,
+                    path: Path, *, hide_side: Sequence[float] = (1.0, 1.0, 1.0), dpi: int = 110,
                     title: str = "fixator with the liquid body") -> Path:
     """Fixator parts ``(name, vertices, faces, rgb)`` and the liquid body in one depth-sorted picture; parts whose
     centre lies towards ``hide_side`` (the viewer) are left out so the liquid inside is visible."""

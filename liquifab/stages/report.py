@@ -29,7 +29,8 @@ def _solution_checks(name: str, model, result, project) -> list:
     if result.thickness_min is not None:
         checks.append(Check(name, "wall closed (inner and outer surfaces apart)",
                             "pass" if result.thickness_min > 0 else "fail",
-                            f"wall {result.thickness_min:.3g}–{result.thickness_max:.3g} mm, mean {result.thickness_mean:.3g} mm"))
+                            f"wall {result.thickness_min:.3g}–{result.thickness_max:.3g} mm, "
+                            f"mean {result.thickness_mean:.3g} mm"))
     checks.append(Check(name, "mean curvature constant", "info",
                         f"H = {result.mean_curvature:.6g} /mm, spread over free vertices {result.mean_curvature_spread:.2g} /mm"))
     if result.stable is not None:
