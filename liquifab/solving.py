@@ -73,15 +73,15 @@ def solve_brick(spec: BrickSpec, settings: SolverSettings | None = None, *,
     if volume == "zero-pressure" or (volume is None and spec.model == "sheet"):
         target = None
     elif volume in ("closing", "uniform"):
-        closing, closing_V = closing_volume(problem, start_volume=start_volume, progress=progress)
+        closing, closing_state = closing_volume(problem, start_volume=start_volume, progress=progress)
         named["closing_volume_mm3"] = closing
         target = closing
-        problem = replace(problem, vertices=closing_V)
+        problem = replace(problem, vertices=closing_state[0], faces=closing_state[1])
         if volume == "uniform":
-            target, uniform_V = uniform_volume(problem, closing=closing, closing_vertices=closing_V,
-                                               margin=_ring_margin(spec), progress=progress)
+            target, uniform_state = uniform_volume(problem, closing=closing, closing_state=closing_state,
+                                                   margin=_ring_margin(spec), progress=progress)
             named["uniform_volume_mm3"] = target
-            problem = replace(problem, vertices=uniform_V)
+            problem = replace(problem, vertices=uniform_state[0], faces=uniform_state[1])
     else:
         target = float(volume)
     result = solve(replace(problem, volume=target), settings, levels=brick_levels(spec, settings), progress=progress,

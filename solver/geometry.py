@@ -98,7 +98,7 @@ def area_hessian(V: np.ndarray, F: np.ndarray, weights: np.ndarray | None = None
     ex = _cross_matrices(edges)  # (m, 3, 3, 3)
     projector = np.eye(3)[None] - unit[:, :, None] * unit[:, None, :]
     # ½ [e_i]×ᵀ P [e_j]× / |n|
-    first = np.einsum("miba,mbc,mjcd->mijad", ex, projector, ex) / safe[:, None, None, None, None]
+    first = np.einsum("miba,mbc,mjcd->mijad", ex, projector, ex, optimize=True) / safe[:, None, None, None, None]
     nx = _cross_matrices(unit)
     second = np.zeros_like(first)
     for i in range(3):

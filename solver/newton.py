@@ -15,7 +15,7 @@ along ∇V, so accepted steps never increase the area at the target volume.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -23,6 +23,7 @@ import scipy.sparse.linalg as spla
 
 from solver import geometry as geo
 from solver.problem import Problem
+from solver.remesh import equiangulate
 
 
 class Interrupted(Exception):
@@ -34,6 +35,7 @@ class LevelResult:
     """What one mesh level reached."""
 
     vertices: np.ndarray
+    faces: np.ndarray
     multiplier: float
     iterations: int
     converged: bool
@@ -172,6 +174,10 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
         if should_stop is not None and should_stop():
             raise Interrupted
         if smoothing:
+            F, flips = equiangulate(V, F, problem.face_labels, w)
+            if flips:
+                problem = replace(problem, faces=F)
+                free_faces = F[w > 0]
             smoothed = tangential_smoothing(problem, V)
             smoothing_move = float(np.abs(smoothed - V).max() / edge) if len(V) else 0.0
             V = smoothed
@@ -251,7 +257,7 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             reason = (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "
                       "surface spans these boundaries at this volume")
             break
-    return LevelResult(vertices=V, multiplier=lam, iterations=iterations, converged=converged, reason=reason,
+    return LevelResult(vertices=V, faces=F, multiplier=lam, iterations=iterations, converged=converged, reason=reason,
                        history=tuple(history), seconds=time.perf_counter() - start)
 
 

@@ -127,7 +127,7 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
 
         level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
                                    should_stop=should_stop, min_angle_deg=min_angle_deg)
-        current = current.with_vertices(level_result.vertices)
+        current = replace(current, vertices=level_result.vertices, faces=level_result.faces)
         iterations += level_result.iterations
         area_now = geo.area(current.vertices, current.faces, current.tension)
         areas.append(area_now)
@@ -186,12 +186,20 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
         target_volume=problem.volume, levels=tuple(records), history=tuple(history), **extras)
 
 
-def continue_volume(problem: Problem, vertices: np.ndarray, volume: float, **kwargs):
-    """One coarse solve at ``volume`` starting from ``vertices`` (used by the named-volume searches)."""
-    return solve_level(replace(problem, vertices=vertices, volume=volume), **kwargs)
+def continue_volume(problem: Problem, state: tuple[np.ndarray, np.ndarray], volume: float, **kwargs):
+    """One coarse solve at ``volume`` from ``state = (vertices, faces)`` (the named-volume searches).
+    Equiangulation may change the connectivity, so a state is always a pair."""
+    vertices, faces = state
+    return solve_level(replace(problem, vertices=vertices, faces=faces, volume=volume), **kwargs)
 
 
-def _coarse_measure(problem: Problem, V: np.ndarray, measure: str, margin: float) -> float:
+def _state(level) -> tuple[np.ndarray, np.ndarray]:
+    return level.vertices, level.faces
+
+
+def _coarse_measure(problem: Problem, state, measure: str, margin: float) -> float:
+    V, F = state
+    problem = replace(problem, vertices=V, faces=F)
     t = wall_thickness(problem, V)
     inner = np.unique(problem.faces[problem.face_labels == INNER])
     if measure == "min":
@@ -202,71 +210,72 @@ def _coarse_measure(problem: Problem, V: np.ndarray, measure: str, margin: float
 
 
 def closing_volume(problem: Problem, *, start_volume: float, progress: Progress | None = None,
-                   max_solves: int = 30, relative_tolerance: float = 1e-3) -> tuple[float, np.ndarray]:
+                   max_solves: int = 30, relative_tolerance: float = 1e-3) -> tuple[float, tuple[np.ndarray, np.ndarray]]:
     """The smallest volume at which the shell still spans all rings: where the inner and outer surfaces
     first touch. Continuation on the given (coarse) mesh: step the volume down until the signed minimum
-    wall thickness changes sign, then bisect. Returns (volume, vertices at that volume)."""
-    V = problem.vertices
+    wall thickness changes sign, then bisect. Returns (volume, (vertices, faces) at that volume)."""
+    state = (problem.vertices, problem.faces)
     volume = start_volume
     for _ in range(4):
-        level = continue_volume(problem, V, volume)
+        level = continue_volume(problem, state, volume)
         if level.converged:
             break
         volume *= 0.7
     if not level.converged:
         raise ValueError(f"volume {volume:g}: no equilibrium to start the closing-volume search ({level.reason})")
-    V = level.vertices
-    t = _coarse_measure(problem, V, "min", 0)
-    high, high_V = (volume, V) if t > 0 else (None, None)
+    state = _state(level)
+    t = _coarse_measure(problem, state, "min", 0)
+    high, high_state = (volume, state) if t > 0 else (None, None)
     low = None if t > 0 else volume
     solves = 1
     factor = 0.8
     while low is None and solves < max_solves:
         volume *= factor
-        level = continue_volume(problem, V, volume)
+        level = continue_volume(problem, state, volume)
         solves += 1
         if not level.converged:
             low = volume
             break
-        V = level.vertices
-        t = _coarse_measure(problem, V, "min", 0)
+        state = _state(level)
+        t = _coarse_measure(problem, state, "min", 0)
         if progress:
             progress("closing", {"volume": volume, "thickness_min": t})
         if t > 0:
-            high, high_V = volume, V
+            high, high_state = volume, state
         else:
             low = volume
     if high is None or low is None:
         raise ValueError("closing volume: the shell is closed at every volume tried; no closing volume found")
     while (high - low) > relative_tolerance * high and solves < max_solves:
         middle = 0.5 * (high + low)
-        level = continue_volume(problem, high_V, middle)
+        level = continue_volume(problem, high_state, middle)
         solves += 1
-        t = _coarse_measure(problem, level.vertices, "min", 0) if level.converged else -1.0
+        t = _coarse_measure(problem, _state(level), "min", 0) if level.converged else -1.0
         if progress:
             progress("closing", {"volume": middle, "thickness_min": t})
         if level.converged and t > 0:
-            high, high_V = middle, level.vertices
+            high, high_state = middle, _state(level)
         else:
             low = middle
-    return high, high_V
+    return high, high_state
 
 
-def uniform_volume(problem: Problem, *, closing: float, closing_vertices: np.ndarray, margin: float,
-                   progress: Progress | None = None, upper_factor: float = 3.0, solves: int = 14) -> tuple[float, np.ndarray]:
+def uniform_volume(problem: Problem, *, closing: float, closing_state: tuple[np.ndarray, np.ndarray], margin: float,
+                   progress: Progress | None = None, upper_factor: float = 3.0,
+                   solves: int = 14) -> tuple[float, tuple[np.ndarray, np.ndarray]]:
     """The volume of the most even wall: golden-section search of the thickness spread away from the
     rings, between the closing volume and ``upper_factor`` times it (coarse mesh)."""
-    cache: dict[float, tuple[float, np.ndarray]] = {}
-    state = {"V": closing_vertices}
+    cache: dict[float, tuple[float, tuple]] = {}
+    current = {"state": closing_state}
 
     def spread(volume: float) -> float:
         if volume not in cache:
-            level = continue_volume(problem, state["V"], volume)
+            level = continue_volume(problem, current["state"], volume)
             if not level.converged:
-                cache[volume] = (math.inf, state["V"])
+                cache[volume] = (math.inf, current["state"])
             else:
-                state["V"] = level.vertices
-                cache[volume] = (_coarse_measure(problem, level.vertices, "spread", margin), level.vertices)
+                current["state"] = _state(level)
+                cache[volume] = (_coarse_measure(problem, current["state"], "spread", margin), current["state"])
             if progress:
                 progress("uniform", {"volume": volume, "spread": cache[volume][0]})
         return cache[volume][0]
