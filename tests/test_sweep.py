@@ -99,3 +99,14 @@ def test_cli_sweep_solves(tmp_path):
     assert float(rows[0]["volume_mm3"]) == pytest.approx(70000.0, rel=1e-6)
     assert 0 < float(rows[0]["thickness_min_mm"]) < float(rows[0]["thickness_max_mm"])
     assert (tmp_path / "out" / "sweep.png").is_file()
+
+
+@pytest.mark.slow
+def test_named_volumes_of_the_reference_brick_bracket_its_60_ml():
+    from solver import SolverSettings
+
+    marks = S.named_volumes(SPEC, SolverSettings(edge_length_mm=8.0, tolerance=0.01))
+    # the reference brick holds a closed shell at 60 ml, so its closing volume is below that; the most even
+    # wall needs more liquid than the closing volume
+    assert 0 < marks["closing volume"] < 60000.0 < 0.5 * 80.0**3
+    assert marks["uniform volume"] > marks["closing volume"]

@@ -114,20 +114,24 @@ def named_volumes(spec, settings) -> dict[str, float]:
     """The closing and the uniform-thickness volume of ``spec`` (coarse mesh, as the solve stage finds them)."""
     from dataclasses import replace
 
-    from liquifab.solving import _ring_margin, brick_problem
+    from liquifab import solving
     from solver import geometry
     from solver.solve import closing_volume, uniform_volume
 
-    problem = brick_problem(spec, settings)
+    problem = solving.brick_problem(spec, settings)
     start = geometry.volume(problem.vertices, problem.faces)
+    fraction = getattr(solving, "SEARCH_START_FRACTION", None)  # same start as solve_brick's named volumes
+    if fraction is not None:
+        start = min(start, fraction * spec.size**3)
     try:
-        closing, closing_V = closing_volume(problem, start_volume=start)
+        closing, state = closing_volume(problem, start_volume=start)
     except ValueError:
         return {}
     found = {"closing volume": float(closing)}
+    vertices, faces = state
     try:
-        uniform, _ = uniform_volume(replace(problem, vertices=closing_V), closing=closing, closing_vertices=closing_V,
-                                    margin=_ring_margin(spec))
+        uniform, _ = uniform_volume(replace(problem, vertices=vertices, faces=faces), closing=closing,
+                                    closing_state=state, margin=solving._ring_margin(spec))
         found["uniform volume"] = float(uniform)
     except ValueError:
         pass
