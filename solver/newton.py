@@ -133,6 +133,10 @@ def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.n
     return V
 
 
+VOLUME_STEP = 0.1
+"""Largest relative volume change per iteration while a level walks to its target volume."""
+
+
 def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_cos: float = 0.5) -> bool:
     """True when no face normal turns by more than 60° in one step (a step that folds the mesh is refused)."""
     if len(faces) == 0:
@@ -159,8 +163,9 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
     w = problem.tension
     free_faces = F[w > 0]
     V = problem.vertices.copy()
-    target = problem.volume
-    constrained = target is not None
+    final_target = problem.volume
+    constrained = final_target is not None
+    target = final_target
     scale = float(np.sqrt(max(geo.area(V, F, w), 1e-300)))  # length scale of the surface
     mu = 1.0 / scale**2
     mu_floor = 1e-12 / scale**2
@@ -188,6 +193,10 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
         B, movable = dof_basis(problem, V)
         Bt = B.T.tocsr()
         if constrained:
+            # approach a distant target volume in steps of at most 10 %, so the mesh is never thrown far at once
+            current_volume = geo.volume(V, F)
+            step_limit = VOLUME_STEP * abs(current_volume)
+            target = current_volume + float(np.clip(final_target - current_volume, -step_limit, step_limit))
             V = _restore_volume(V, F, target, (B @ (Bt @ geo.volume_gradient(V, F).ravel())).reshape(-1, 3))
         A = geo.area(V, F, w)
         gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
@@ -198,11 +207,11 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
         vertex_area = np.maximum(geo.vertex_areas(V, F)[movable], 1e-300)
         force_rel = float((np.abs(residual) / vertex_area).max() * scale) if len(movable) else 0.0
         record = {"iteration": iterations, "area": A, "multiplier": lam, "force": force_rel, "smoothing": smoothing_move,
-                  "mu": mu * scale**2, "volume_error": (geo.volume(V, F) - target) / target if constrained else 0.0}
+                  "mu": mu * scale**2, "volume_error": (geo.volume(V, F) - final_target) / final_target if constrained else 0.0}
         history.append(record)
         if callback is not None:
             callback(record)
-        if force_rel < force_tolerance and not smoothing:
+        if force_rel < force_tolerance and not smoothing and (not constrained or target == final_target):
             converged, reason = True, "converged"
             break
         if len(movable) == 0:
@@ -213,6 +222,7 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             H = H - lam * geo.volume_hessian(V, F)
         K = (Bt @ H @ B).tocsc()
         D = sp.diags(vertex_area)
+        angle_before = geo.triangle_quality(V, free_faces)[0] if len(free_faces) else 90.0
         accepted = False
         for _attempt in range(14):
             system = (K + mu * D).tocsc()
@@ -238,7 +248,11 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
                 direction = (B @ (Bt @ geo.volume_gradient(trial, F).ravel())).reshape(-1, 3)
                 trial = _restore_volume(trial, F, target, direction)
             trial_area = geo.area(trial, F, w)
-            if np.isfinite(trial_area) and trial_area <= A * (1 + 1e-13) and _no_fold(V, trial, free_faces):
+            trial_angle = geo.triangle_quality(trial, free_faces)[0] if len(free_faces) else 90.0
+            # a step may not crush triangles: it keeps at least half of the smallest angle (a trust region)
+            shape_ok = trial_angle >= 0.5 * min(angle_before, 20.0)
+            if (np.isfinite(trial_area) and trial_area <= A * (1 + 1e-13) and shape_ok
+                    and _no_fold(V, trial, free_faces)):
                 V = trial
                 mu = max(mu * 0.2, mu_floor)
                 accepted = True

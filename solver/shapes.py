@@ -358,9 +358,23 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
     circle[deep_vertices] = -1
     fixed = problem.fixed.copy()
     fixed[deep_vertices] = False
+    vertices = _round_box_corners(problem.vertices, fixed, (half, inner_half))
     from dataclasses import replace
 
-    return replace(problem, vertex_circle=circle, fixed=fixed)
+    return replace(problem, vertices=vertices, vertex_circle=circle, fixed=fixed)
+
+
+def _round_box_corners(V: np.ndarray, fixed: np.ndarray, half_sizes: tuple[float, ...], power: float = 4.0) -> np.ndarray:
+    """Pull free vertices on a box surface onto the inscribed superellipsoid ``Σ|x|^p = h^p``.
+
+    A box's corners and edges would have to travel far along their normals, and the vertices there
+    crowd together as they do; starting rounded keeps the first level's triangles well shaped."""
+    V = V.copy()
+    norm = np.sum(np.abs(V) ** power, axis=1) ** (1.0 / power)
+    for half in half_sizes:
+        on_box = ~fixed & np.isclose(np.abs(V).max(axis=1), half, rtol=0, atol=1e-9 * half)
+        V[on_box] *= (half / norm[on_box])[:, None]
+    return V
 
 
 def _onto_p_level_set(V: np.ndarray, movable: np.ndarray, size: float, steps: int = 30) -> np.ndarray:

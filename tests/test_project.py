@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bricks import BrickSpec, Face
+from bricks import ROTATIONS, BrickSpec, Face
 from liquifab.project import (
     PlacedBrick,
     Project,
@@ -50,10 +50,12 @@ def test_reference_brick_example():
 def test_asymmetric_example():
     spec = load_project(EXAMPLES / "asymmetric-brick.toml").bricks[0].spec
     counts = {f.value: len(spec.rings_on(f)) for f in Face}
-    assert counts == {"+x": 1, "-x": 1, "+y": 2, "-y": 1, "+z": 1, "-z": 0}
+    assert counts == {"+x": 1, "-x": 1, "+y": 1, "-y": 1, "+z": 1, "-z": 1}
     assert any(r.center != (0.0, 0.0) for r in spec.rings_on("-x"))
     assert len({(r.r_in, r.r_out) for r in spec.rings}) >= 4
-    assert spec.volume == "uniform"
+    assert spec.volume == 60000.0
+    # asymmetric: no rotation but the identity maps the brick onto itself
+    assert sum(spec.rotated(rotation) == spec for rotation in ROTATIONS) == 1
 
 
 def test_small_assembly_example_has_matching_rings_on_shared_faces():
