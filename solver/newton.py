@@ -133,6 +133,9 @@ def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.n
     return V
 
 
+SMOOTHING_ITERATIONS = 30
+"""Iterations per level that may average and flip the mesh; after them it is frozen tangentially so that
+Newton's method converges quadratically (averaging converges only linearly)."""
 VOLUME_STEP = 0.1
 """Largest relative volume change per iteration while a level walks to its target volume."""
 
@@ -148,7 +151,7 @@ def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_
 
 
 def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance: float = 1e-6,
-                smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, callback=None,
+                smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, flips: bool = True, callback=None,
                 should_stop=None) -> LevelResult:
     """Iterate to equilibrium of ``problem`` from its current vertices.
 
@@ -171,6 +174,7 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
     mu_floor = 1e-12 / scale**2
     edge = float(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1).mean())
     smoothing = True
+    smoothing_budget = SMOOTHING_ITERATIONS
     history: list[dict] = []
     lam = 0.0
     converged, reason = False, f"iteration budget ({max_iterations}) exhausted"
@@ -179,15 +183,18 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
         if should_stop is not None and should_stop():
             raise Interrupted
         if smoothing:
-            F, flips = equiangulate(V, F, problem.face_labels, w)
+            flipped = 0
             if flips:
+                F, flipped = equiangulate(V, F, problem.face_labels, w)
+            if flipped:
                 problem = replace(problem, faces=F)
                 free_faces = F[w > 0]
             smoothed = tangential_smoothing(problem, V)
             smoothing_move = float(np.abs(smoothed - V).max() / edge) if len(V) else 0.0
             V = smoothed
             # once the mesh has relaxed, freeze it tangentially so Newton converges quadratically
-            smoothing = smoothing_move > smoothing_tolerance
+            smoothing_budget -= 1
+            smoothing = smoothing_move > smoothing_tolerance and smoothing_budget > 0
         else:
             smoothing_move = 0.0
         B, movable = dof_basis(problem, V)
@@ -265,7 +272,7 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
                 reason = "no step reduces the area (stalled at a saddle or at round-off)"
             break
         angle, _ = geo.triangle_quality(V, free_faces) if len(free_faces) else (90.0, 1.0)
-        if angle < 10.0:
+        if angle < 10.0 and smoothing_budget > 0:
             smoothing = True
         if not np.isfinite(angle) or angle < min_angle_deg:
             reason = (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "

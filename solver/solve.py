@@ -126,7 +126,8 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
                 progress("iteration", {"level": level, "levels": levels, **record})
 
         level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
-                                   should_stop=should_stop, min_angle_deg=min_angle_deg)
+                                   should_stop=should_stop, min_angle_deg=min_angle_deg,
+                                   flips=level == 0)  # a refined level keeps its parent's connectivity
         current = replace(current, vertices=level_result.vertices, faces=level_result.faces)
         iterations += level_result.iterations
         area_now = geo.area(current.vertices, current.faces, current.tension)

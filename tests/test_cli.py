@@ -134,10 +134,16 @@ def test_build_without_stages_writes_project_and_summary(fake_stages, project_fi
 
 
 def test_build_with_the_real_registry(project_file, tmp_path):
-    """What `make demo` does, with whatever stages exist in this checkout."""
-    result = invoke("build", EXAMPLES / "reference-brick.toml", "-o", tmp_path / "out")
-    assert result.exit_code in (0, 1), result.output
-    assert {"project.toml", "summary.json", "summary.md"} <= set(snapshot(tmp_path / "out"))
+    """What `make demo` does, with every stage of this checkout, on the reference brick at a coarse mesh."""
+    text = (EXAMPLES / "reference-brick.toml").read_text()
+    assert "\n[solver]\n" in text
+    coarse = tmp_path / "reference-coarse.toml"
+    coarse.write_text(text.replace("\n[solver]\n", "\n[solver]\nedge_length_mm = 8.0\n", 1))
+    result = invoke("build", coarse, "-o", tmp_path / "out")
+    assert result.exit_code == 0, result.output
+    written = set(snapshot(tmp_path / "out"))
+    assert {"project.toml", "summary.json", "summary.md", "solution.json", "fixator.step", "rig.gcode",
+            "report.html"} <= written
 
 
 def test_build_of_an_invalid_project_writes_nothing(tmp_path):
