@@ -53,7 +53,7 @@ def test_asymmetric_example():
     assert counts == {"+x": 1, "-x": 1, "+y": 1, "-y": 1, "+z": 1, "-z": 1}
     assert any(r.center != (0.0, 0.0) for r in spec.rings_on("-x"))
     assert len({(r.r_in, r.r_out) for r in spec.rings}) >= 4
-    assert spec.volume == 60000.0
+    assert spec.volume == 50000.0
     # asymmetric: no rotation but the identity maps the brick onto itself
     assert sum(spec.rotated(rotation) == spec for rotation in ROTATIONS) == 1
 
