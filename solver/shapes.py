@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import triangle
@@ -359,8 +359,6 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
     fixed = problem.fixed.copy()
     fixed[deep_vertices] = False
     vertices = _round_box_corners(problem.vertices, fixed, (half, inner_half))
-    from dataclasses import replace
-
     return replace(problem, vertices=vertices, vertex_circle=circle, fixed=fixed)
 
 
@@ -401,8 +399,6 @@ def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = 
     with ``smoothing_passes`` of tangential vertex averaging re-projected onto the level set so that the
     solver starts from an even mesh. From the box itself the Newton iteration does not find P: the
     tunnels pinch off on the way (measured: edge 0.1, radius 0.3 or 0.245)."""
-    from dataclasses import replace
-
     from solver.newton import tangential_smoothing
 
     half = size / 2
