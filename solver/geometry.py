@@ -18,6 +18,13 @@ import numpy as np
 import scipy.sparse as sp
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (..., 3) arrays; several times faster than ``np.cross`` on large arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _cross_matrices(e: np.ndarray) -> np.ndarray:
     """``[e]×`` for each row of ``e`` (m, 3) → (m, 3, 3)."""
     m = np.zeros(e.shape[:-1] + (3, 3))
@@ -30,7 +37,7 @@ def _cross_matrices(e: np.ndarray) -> np.ndarray:
 def face_vectors(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Area vectors ``(b - a) × (c - a)`` (twice the area times the unit normal), (m, 3)."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    return np.cross(b - a, c - a)
+    return cross(b - a, c - a)
 
 
 def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -47,14 +54,15 @@ def area(V: np.ndarray, F: np.ndarray, weights: np.ndarray | None = None) -> flo
 def volume(V: np.ndarray, F: np.ndarray) -> float:
     """Signed enclosed volume ``Σ a·(b×c)/6`` of a closed oriented mesh."""
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+    return float(np.einsum("ij,ij->", a, cross(b, c)) / 6.0)
 
 
 def _scatter(F: np.ndarray, per_face: np.ndarray, n: int) -> np.ndarray:
-    out = np.zeros((n, 3))
-    for k in range(3):
-        np.add.at(out, F[:, k], per_face[:, k])
-    return out
+    """Sum per-corner vectors (m, 3 corners, 3) onto vertices, (n, 3). ``bincount`` is many times faster
+    than ``np.add.at`` on large meshes."""
+    index = F.ravel()
+    values = per_face.reshape(-1, 3)
+    return np.stack([np.bincount(index, weights=values[:, k], minlength=n) for k in range(3)], axis=1)
 
 
 def area_gradient(V: np.ndarray, F: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -66,14 +74,14 @@ def area_gradient(V: np.ndarray, F: np.ndarray, weights: np.ndarray | None = Non
     if weights is not None:
         unit = unit * weights[:, None]
     edges = np.stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]], axis=1)
-    per_face = 0.5 * np.cross(unit[:, None, :], edges)
+    per_face = 0.5 * cross(unit[:, None, :], edges)
     return _scatter(F, per_face, len(V))
 
 
 def volume_gradient(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """∂Vol/∂V (n, 3): for corner a of face (a, b, c), ``(b × c)/6``."""
     x = V[F]
-    per_face = np.stack([np.cross(x[:, 1], x[:, 2]), np.cross(x[:, 2], x[:, 0]), np.cross(x[:, 0], x[:, 1])],
+    per_face = np.stack([cross(x[:, 1], x[:, 2]), cross(x[:, 2], x[:, 0]), cross(x[:, 0], x[:, 1])],
                         axis=1) / 6.0
     return _scatter(F, per_face, len(V))
 
@@ -121,12 +129,80 @@ def volume_hessian(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
     return _assemble(F, blocks, len(V))
 
 
+def directional_hessian(V: np.ndarray, F: np.ndarray, directions: np.ndarray, weights: np.ndarray | None = None,
+                        multiplier: float = 0.0) -> np.ndarray:
+    """Per-face blocks ``k[f, i, j] = d_iᵀ (∇²A - multiplier ∇²Vol)_ij d_j`` (m, 3, 3) for one motion
+    direction ``d`` (n, 3) per vertex: the Hessian of ``A - λ Vol`` restricted to ``x + t_i d_i``.
+
+    The same numbers as contracting :func:`area_hessian` and :func:`volume_hessian` with the directions,
+    without forming the 9×9 blocks (the solver moves every vertex along one direction only)::
+
+        >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]); F = np.array([[0, 1, 2]])
+        >>> d = np.tile([0., 0, 1], (3, 1))
+        >>> k = directional_hessian(V, F, d)
+        >>> bool(np.allclose(k.sum(), 0.0))   # lifting the flat triangle rigidly changes nothing
+        True
+    """
+    x = V[F]
+    d = directions[F]  # (m, 3, 3)
+    normal = face_vectors(V, F)
+    length = np.linalg.norm(normal, axis=1)
+    safe = np.where(length > 0, length, 1.0)
+    unit = normal / safe[:, None]
+    edges = np.stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]], axis=1)
+    w = cross(edges, d)  # [e_i]× d_i
+    uw = np.einsum("mk,mik->mi", unit, w)
+    first = (np.einsum("mik,mjk->mij", w, w) - uw[:, :, None] * uw[:, None, :]) / safe[:, None, None]
+    u_cross_d = cross(unit[:, None, :], d)  # u × d_j
+    couple = np.einsum("mik,mjk->mij", d, u_cross_d)  # d_i · (u × d_j)
+    blocks = 0.5 * first
+    for i in range(3):
+        blocks[:, i, (i + 1) % 3] -= 0.5 * couple[:, i, (i + 1) % 3]
+        blocks[:, i, (i + 2) % 3] += 0.5 * couple[:, i, (i + 2) % 3]
+    if weights is not None:
+        blocks *= weights[:, None, None]
+    if multiplier != 0.0:
+        for i in range(3):
+            a, b = (i + 1) % 3, (i + 2) % 3
+            # ∂²Vol/∂x_i∂x_a = -[x_b]×/6, ∂²Vol/∂x_i∂x_b = [x_a]×/6
+            blocks[:, i, a] += multiplier * np.einsum("mk,mk->m", d[:, i], cross(x[:, b], d[:, a])) / 6.0
+            blocks[:, i, b] -= multiplier * np.einsum("mk,mk->m", d[:, i], cross(x[:, a], d[:, b])) / 6.0
+    return blocks
+
+
+class PairPattern:
+    """The sparsity pattern of vertex–vertex couplings of a face list, restricted to some vertices, built
+    once per connectivity so that assembling a matrix is one ``bincount``.
+
+        >>> F = np.array([[0, 1, 2], [0, 2, 3]])
+        >>> pattern = PairPattern(F, np.array([0, 2, 3]), n=4)
+        >>> pattern.matrix(np.ones((2, 3, 3))).toarray().tolist()
+        [[2.0, 2.0, 1.0], [2.0, 2.0, 1.0], [1.0, 1.0, 1.0]]
+    """
+
+    def __init__(self, F: np.ndarray, vertices: np.ndarray, n: int):
+        index = np.full(n, -1)
+        index[vertices] = np.arange(len(vertices))
+        rows = index[np.repeat(F, 3, axis=1).ravel()]
+        cols = index[np.tile(F, (1, 3)).ravel()]
+        self.keep = np.flatnonzero((rows >= 0) & (cols >= 0))
+        k = len(vertices)
+        keys = rows[self.keep].astype(np.int64) * k + cols[self.keep]
+        unique, self.inverse = np.unique(keys, return_inverse=True)
+        self.indices = (unique % k).astype(np.int32)
+        self.indptr = np.searchsorted(unique // k, np.arange(k + 1)).astype(np.int32)
+        self.shape = (k, k)
+
+    def matrix(self, blocks: np.ndarray) -> sp.csr_matrix:
+        """The (k, k) matrix summing per-face blocks (m, 3, 3) over the pattern."""
+        data = np.bincount(self.inverse, weights=blocks.ravel()[self.keep], minlength=len(self.indices))
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
+
+
 def vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Barycentric (one third of incident faces) area per vertex, (n,)."""
     third = np.repeat(face_areas(V, F)[:, None] / 3.0, 3, axis=1)
-    out = np.zeros(len(V))
-    np.add.at(out, F.ravel(), third.ravel())
-    return out
+    return np.bincount(F.ravel(), weights=third.ravel(), minlength=len(V))
 
 
 def edges_unique(F: np.ndarray) -> np.ndarray:

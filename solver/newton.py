@@ -58,9 +58,10 @@ def motion_directions(problem: Problem, V: np.ndarray) -> np.ndarray:
     return directions
 
 
-def dof_basis(problem: Problem, V: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+def dof_basis(problem: Problem, V: np.ndarray, directions: np.ndarray | None = None) -> tuple[sp.csr_matrix, np.ndarray]:
     """``B`` (3n × k): one column per movable vertex, its unit normal motion; and the movable vertex ids."""
-    directions = motion_directions(problem, V)
+    if directions is None:
+        directions = motion_directions(problem, V)
     movable = np.flatnonzero(np.linalg.norm(directions, axis=1) > 0)
     rows = (3 * movable[:, None] + np.arange(3)[None]).ravel()
     cols = np.repeat(np.arange(len(movable)), 3)
@@ -68,15 +69,22 @@ def dof_basis(problem: Problem, V: np.ndarray) -> tuple[sp.csr_matrix, np.ndarra
     return B, movable
 
 
-def tangential_smoothing(problem: Problem, V: np.ndarray, strength: float = 0.5) -> np.ndarray:
+def vertex_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
+    """Symmetric 0/1 vertex adjacency (n, n) of a face list."""
+    E = geo.edges_unique(F)
+    return sp.csr_matrix((np.ones(2 * len(E)), (np.concatenate([E[:, 0], E[:, 1]]), np.concatenate([E[:, 1], E[:, 0]]))),
+                         shape=(n, n))
+
+
+def tangential_smoothing(problem: Problem, V: np.ndarray, strength: float = 0.5,
+                         adjacency: sp.csr_matrix | None = None) -> np.ndarray:
     """Move free vertices toward the centroid of their neighbours within the tangent plane (Evolver's
     vertex averaging), and sliding boundary vertices along their boundary; keeps triangles well shaped
-    without changing the surface to first order."""
+    without changing the surface to first order. ``adjacency`` (from :func:`vertex_adjacency`) may be
+    passed in when the connectivity has not changed since the last call."""
     F = problem.faces
-    n = len(V)
-    E = geo.edges_unique(F)
-    adjacency = sp.csr_matrix((np.ones(2 * len(E)), (np.concatenate([E[:, 0], E[:, 1]]), np.concatenate([E[:, 1], E[:, 0]]))),
-                              shape=(n, n))
+    if adjacency is None:
+        adjacency = vertex_adjacency(F, len(V))
     degree = np.asarray(adjacency.sum(axis=1)).ravel()
     centroid = (adjacency @ V) / np.maximum(degree, 1)[:, None]
     directions = motion_directions(problem, V)
@@ -151,15 +159,16 @@ def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_
 
 
 def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance: float = 1e-6,
-                smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, flips: bool = True, callback=None,
-                should_stop=None) -> LevelResult:
+                smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, flips: bool = True,
+                smoothing_iterations: int | None = None, callback=None, should_stop=None) -> LevelResult:
     """Iterate to equilibrium of ``problem`` from its current vertices.
 
     Each iteration: vertex averaging in the tangent planes (mesh quality), exact volume restoration, and
     one damped Newton step on the normal displacements. Converged when the largest normal force per
     unit vertex area, times the length scale, is below ``force_tolerance`` and the averaging moves no
     vertex by more than ``smoothing_tolerance`` of the length scale. ``callback(record)`` sees every
-    iteration; ``should_stop()`` returning True raises :class:`Interrupted`.
+    iteration; ``should_stop()`` returning True raises :class:`Interrupted`. ``smoothing_iterations``
+    (default :data:`SMOOTHING_ITERATIONS`) bounds the iterations that average the mesh.
     """
     start = time.perf_counter()
     F = problem.faces
@@ -173,8 +182,10 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
     mu = 1.0 / scale**2
     mu_floor = 1e-12 / scale**2
     edge = float(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1).mean())
-    smoothing = True
-    smoothing_budget = SMOOTHING_ITERATIONS
+    smoothing_budget = SMOOTHING_ITERATIONS if smoothing_iterations is None else smoothing_iterations
+    smoothing = smoothing_budget > 0
+    adjacency = None
+    pattern, pattern_faces, pattern_movable = None, None, None
     history: list[dict] = []
     lam = 0.0
     converged, reason = False, f"iteration budget ({max_iterations}) exhausted"
@@ -189,7 +200,9 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             if flipped:
                 problem = replace(problem, faces=F)
                 free_faces = F[w > 0]
-            smoothed = tangential_smoothing(problem, V)
+            if flipped or adjacency is None:
+                adjacency = vertex_adjacency(F, len(V))
+            smoothed = tangential_smoothing(problem, V, adjacency=adjacency)
             smoothing_move = float(np.abs(smoothed - V).max() / edge) if len(V) else 0.0
             V = smoothed
             # once the mesh has relaxed, freeze it tangentially so Newton converges quadratically
@@ -197,7 +210,8 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             smoothing = smoothing_move > smoothing_tolerance and smoothing_budget > 0
         else:
             smoothing_move = 0.0
-        B, movable = dof_basis(problem, V)
+        directions = motion_directions(problem, V)
+        B, movable = dof_basis(problem, V, directions)
         Bt = B.T.tocsr()
         if constrained:
             # approach a distant target volume in steps of at most 10 %, so the mesh is never thrown far at once
@@ -224,10 +238,9 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
         if len(movable) == 0:
             converged, reason = True, "converged (nothing can move)"
             break
-        H = geo.area_hessian(V, F, w)
-        if constrained:
-            H = H - lam * geo.volume_hessian(V, F)
-        K = (Bt @ H @ B).tocsc()
+        if pattern is None or pattern_faces is not F or not np.array_equal(pattern_movable, movable):
+            pattern, pattern_faces, pattern_movable = geo.PairPattern(F, movable, len(V)), F, movable
+        K = pattern.matrix(geo.directional_hessian(V, F, directions, w, lam if constrained else 0.0)).tocsc()
         D = sp.diags(vertex_area)
         angle_before = geo.triangle_quality(V, free_faces)[0] if len(free_faces) else 90.0
         accepted = False
@@ -294,19 +307,16 @@ def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None
         return None
     gV = geo.volume_gradient(V, F)
     normals = gV[movable] / np.maximum(np.linalg.norm(gV[movable], axis=1), 1e-300)[:, None]
-    n = len(V)
-    N = sp.csr_matrix((normals.ravel(), (3 * np.repeat(movable, 3) + np.tile(np.arange(3), len(movable)),
-                                        np.repeat(np.arange(len(movable)), 3))), shape=(3 * n, len(movable)))
-    H = geo.area_hessian(V, F, problem.tension)
-    if problem.volume is not None:
-        H = H - multiplier * geo.volume_hessian(V, F)
-    K = (N.T @ H @ N).toarray() if len(movable) <= 3000 else None
-    if K is None:
+    if len(movable) > 3000:
         return None
+    directions = np.zeros_like(V)
+    directions[movable] = normals
+    lam = multiplier if problem.volume is not None else 0.0
+    K = geo.PairPattern(F, movable, len(V)).matrix(geo.directional_hessian(V, F, directions, problem.tension, lam)).toarray()
     mass = np.maximum(geo.vertex_areas(V, F)[movable], 1e-300)
     scaled = K / np.sqrt(np.outer(mass, mass))
     if problem.volume is not None:
-        g = N.T @ gV.ravel() / np.sqrt(mass)
+        g = np.einsum("ij,ij->i", normals, gV[movable]) / np.sqrt(mass)
         g /= np.linalg.norm(g)
         projector = np.eye(len(g)) - np.outer(g, g)
         scaled = projector @ scaled @ projector

@@ -27,6 +27,9 @@ Progress = Callable[[str, dict], None]
 
 EXTRA_LEVELS = 2
 """Levels a solve may add beyond ``levels`` when the area error estimate misses the tolerance."""
+REFINED_SMOOTHING_ITERATIONS = 5
+"""Averaging iterations on a refined level (its parent was averaged already; the new midpoints only need
+to settle)."""
 MAX_FACES = 800_000
 """No automatic refinement beyond this many faces (about 1.5 GB of solver memory)."""
 
@@ -127,7 +130,8 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
 
         level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
                                    should_stop=should_stop, min_angle_deg=min_angle_deg,
-                                   flips=level == 0)  # a refined level keeps its parent's connectivity
+                                   flips=level == 0,  # a refined level keeps its parent's connectivity
+                                   smoothing_iterations=None if level == 0 else REFINED_SMOOTHING_ITERATIONS)
         current = replace(current, vertices=level_result.vertices, faces=level_result.faces)
         iterations += level_result.iterations
         area_now = geo.area(current.vertices, current.faces, current.tension)
