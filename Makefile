@@ -18,8 +18,9 @@ demo: $(STAMP)
 	$(BIN)/liquifab build examples/reference-brick.toml -o out/reference-brick
 	@echo "output written to out/reference-brick/"
 
+# two test workers on two cores: one BLAS thread each, or the threads fight over the cores
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2 -q
 
 bench: $(STAMP)
 	$(BIN)/python -m bench
