@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from solver.problem import Problem
-from solver.topology import circle_edges, edge_faces, labels_differ
+from solver.topology import edge_circles, edge_faces, labels_differ
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
@@ -25,9 +25,7 @@ def refine(problem: Problem) -> Problem:
     edge_tension = np.zeros(len(E))
     for k in range(3):
         np.maximum.at(edge_tension, FE[:, k], tension)
-    along, along_circle = circle_edges(F, problem.face_labels, problem.vertex_circle)
-    # map circle edges to the unique edge index
-    lookup = {tuple(e): c for e, c in zip(map(tuple, along), along_circle)}
+    along_circle = edge_circles(E, FE, count, problem.face_labels, problem.vertex_circle)
     mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
     new_circle = np.full(len(E), -1)
     new_angle = np.zeros(len(E))
@@ -38,14 +36,14 @@ def refine(problem: Problem) -> Problem:
     differs = labels_differ(FE, problem.face_labels, len(E))
     sliding = (plane_a >= 0) & (plane_a == plane_b) & (boundaryish | differs) & ~new_fixed
     new_plane[sliding] = plane_a[sliding]
-    for index, (a, b) in enumerate(E):
-        c = lookup.get((a, b))
-        if c is None:
-            continue
-        start = problem.vertex_angle[a]
-        angle = start + 0.5 * _wrap(problem.vertex_angle[b] - start)
-        new_circle[index], new_angle[index], new_fixed[index] = c, angle, True
-        mid[index] = problem.circles[c].point(angle)
+    on_circle = np.flatnonzero(along_circle >= 0)
+    if len(on_circle):
+        start = problem.vertex_angle[E[on_circle, 0]]
+        angle = start + 0.5 * _wrap(problem.vertex_angle[E[on_circle, 1]] - start)
+        new_circle[on_circle], new_angle[on_circle], new_fixed[on_circle] = along_circle[on_circle], angle, True
+        for c in np.unique(along_circle[on_circle]):
+            ids = on_circle[along_circle[on_circle] == c]
+            mid[ids] = problem.circles[c].point(new_angle[ids])
     a, b, c = F[:, 0], F[:, 1], F[:, 2]
     ab, bc, ca = n + FE[:, 2], n + FE[:, 0], n + FE[:, 1]
     faces = np.concatenate([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1), np.stack([ca, bc, c], 1),

@@ -15,16 +15,24 @@ def edge_faces(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return E, FE, count
 
 
-def circle_edges(faces: np.ndarray, face_labels: np.ndarray, vertex_circle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Edges that run along a pinning circle, and the circle of each.
+def edge_circles(E: np.ndarray, FE: np.ndarray, count: np.ndarray, face_labels: np.ndarray,
+                 vertex_circle: np.ndarray) -> np.ndarray:
+    """The pinning circle each edge of ``edge_faces`` runs along, -1 for none (e,).
 
     An edge lies along circle c when both ends are pinned on c and it bounds the surface there: it is a
     boundary edge, or the labels of its two faces differ (free surface against a wetted or closure facet).
     """
-    E, FE, count = edge_faces(faces)
     same = (vertex_circle[E[:, 0]] >= 0) & (vertex_circle[E[:, 0]] == vertex_circle[E[:, 1]])
     along = same & ((count == 1) | labels_differ(FE, face_labels, len(E)))
-    return E[along], vertex_circle[E[along, 0]]
+    return np.where(along, vertex_circle[E[:, 0]], -1)
+
+
+def circle_edges(faces: np.ndarray, face_labels: np.ndarray, vertex_circle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edges that run along a pinning circle (by :func:`edge_circles`), and the circle of each."""
+    E, FE, count = edge_faces(faces)
+    circle = edge_circles(E, FE, count, face_labels, vertex_circle)
+    along = circle >= 0
+    return E[along], circle[along]
 
 
 def labels_differ(FE: np.ndarray, face_labels: np.ndarray, n_edges: int) -> np.ndarray:
