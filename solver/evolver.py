@@ -40,9 +40,14 @@ lets it slide on a plane; a Problem that relies on that combination is not repro
 
 Schedule (``run_evolver``): at each level ``iterations_per_level`` gradient steps ``g`` around vertex
 averaging ``V`` and equiangulation ``u``, then ``hessian_seek`` steps until the relative energy change is
-below ``energy_tolerance`` (or ``g 10`` blocks if ``use_hessian=False``), then two ``g`` steps whose change
-must be below it too (a stalled Newton step changes nothing), then ``r``. ``hessian_normal off``: Evolver's
-default Newton moves vertices along the normal only and stops short of the discrete minimum. The run stops early when the
+below ``energy_tolerance`` (and, optionally, the pressure change below ``pressure_tolerance``; ``g 10`` blocks
+if ``use_hessian=False``), then two ``g`` steps whose change must be below it too (a stalled Newton step
+changes nothing), all of it ``cycles`` times, then ``r``. By default ``hessian_normal off``: the Newton steps
+look for the unrestricted discrete minimum, which is ill-posed on tangential modes (indefinite Hessian: the
+pressure of a brick shell never settles, ~0.3 % noise per step). For pressures use ``hessian_normal=True``:
+Evolver's normal-only Newton solves the normal-restricted discrete problem (a different discretisation with
+the same continuum limit, converging quadratically; no trailing ``g`` steps then), with ``cycles=2`` so the
+tangential mesh state is relaxed too (see ``run_evolver``). The run stops early when the
 estimated discretisation error of the area, ``|A_k - A_(k-1)| / 3 / A_k`` (O(h²) convergence, h halved
 per level), is below ``area_tolerance``. Units are the Problem's (mm for bricks).
 """
@@ -91,9 +96,11 @@ class EvolverResult:
     ``area`` is the total free-surface area (sum over tension-1 facets = Evolver's total energy),
     ``pressure`` the volume Lagrange multiplier Δp (None without a volume constraint; H = Δp / 2 with γ = 1),
     ``levels`` one dict per refinement level (``level, facets, vertices, area, volume, pressure,
-    energy_change`` (last Newton/g step), ``gradient_step_change`` (over two trailing ``g`` steps),
-    ``steps, clock, newton``), ``seconds`` the wall time of the evolver process (start-up, datafile
-    parsing and output included), ``clock`` Evolver's own elapsed-time counter at the end.
+    energy_change`` and ``pressure_change`` (last Newton/g step), ``gradient_step_change`` (over two trailing
+    ``g`` steps; 0 with ``hessian_normal``), ``cycle_pressure_change`` (over the last relaxation cycle, None
+    with one cycle), ``steps, clock, newton, indefinite_hessians``), ``seconds`` the wall time of the evolver
+    process (start-up, datafile parsing and output included), ``clock`` Evolver's own elapsed-time counter at
+    the end.
     """
 
     area: float
@@ -305,7 +312,8 @@ _MARK = "@@LQF"
 
 def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool, energy_tolerance: float,
             max_hessian_steps: int, area_tolerance: float | None, has_body: bool, average: bool,
-            equiangulate: bool, coarse_iterations: int = 0, tiny_edge: float | None = None) -> str:
+            equiangulate: bool, coarse_iterations: int = 0, tiny_edge: float | None = None,
+            hessian_normal: bool = False, cycles: int = 1, pressure_tolerance: float | None = None) -> str:
     press = "body[1].pressure" if has_body else "0"
     vol = "body[1].volume" if has_body else "0"
     g_half = max(iterations_per_level // 2, 0)
@@ -313,56 +321,91 @@ def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool,
     # tiny-edge deletion before averaging: equiangulation plus averaging can collapse triangles into
     # needles (edges ~1e-3 of the mean on a brick shell) that block the Newton steps
     tidy = ("t lqf_tiny; " if tiny_edge else "") + ("V; " if average else "") + ("u; " if equiangulate else "")
+    ptol = float(pressure_tolerance) if (pressure_tolerance is not None and has_body) else -1.0
     lines = [
         "quiet on",
-        # the default hessian_normal mode moves vertices only along the surface normal and so never
-        # finds the tangential redistribution a fixed discrete mesh needs: its "minimum" is not one
-        "hessian_normal off",
+        # off: full 3D Newton towards the unrestricted discrete minimum (indefinite on tangential modes);
+        # on: the normal-restricted discrete problem (positive definite). See run_evolver's hessian_normal.
+        f"hessian_normal {'on' if hessian_normal else 'off'}",
         f"lqf_tol := {energy_tolerance!r}",
+        f"lqf_ptol := {ptol!r}",
         f"lqf_atol := {(area_tolerance if area_tolerance is not None else -1.0)!r}",
         "lqf_done := 0",
         "lqf_prev := 0",
         "lqf_ok := 1",
+        "lqf_cycle_ok := 1",
         "lqf_level := 0",
         "lqf_steps := 0",
         "lqf_change := 0",
         "lqf_old := 0",
         "lqf_gold := 0",
         "lqf_gchange := 0",
+        "lqf_pold := 0",
+        "lqf_pchange := 0",
+        "lqf_pcycle := 0",
+        "lqf_cpchange := -1",
+        "lqf_cycle := 0",
         "lqf_newton := 0",
         f"lqf_tiny := {(tiny_edge or 0.0)!r}",
-        "lqf_relax := {",
+    ]
+    relaxing = use_hessian or iterations_per_level > 0
+    # a step is converged when its energy change is below lqf_tol and (with a pressure tolerance) its
+    # pressure change below lqf_ptol, both relative
+    pending = ("(lqf_change > lqf_tol * abs(total_energy) or "
+               f"(lqf_ptol > 0 and lqf_pchange > lqf_ptol * abs({press})))")
+    cycle = [
         "  lqf_steps := 0;",
         f"  if {iterations_per_level} > 0 then {{ g {g_half}; {tidy} g {g_rest}; }};",
         "  lqf_old := total_energy + 1e30;",
         "  lqf_change := 1e30;",
+        "  lqf_pchange := 1e30;",
+        f"  lqf_newton := {1 if use_hessian else 0};",
     ]
-    lines += [f"  lqf_newton := {1 if use_hessian else 0};"]
-    if use_hessian or iterations_per_level > 0:
-        lines += [
-            f"  while lqf_steps < {max_hessian_steps} and lqf_change > lqf_tol * abs(total_energy) do {{",
+    if relaxing:
+        cycle += [
+            f"  while lqf_steps < {max_hessian_steps} and {pending} do {{",
             "    lqf_old := total_energy;",
+            f"    lqf_pold := {press};",
             "    if lqf_newton then hessian_seek else g 10;",
             "    lqf_change := abs(lqf_old - total_energy);",
+            f"    lqf_pchange := abs(lqf_pold - {press});",
             "    lqf_steps += 1;",
             "  };",
+            "  lqf_cycle_ok := 1;",
         ]
+        if not hessian_normal:
+            # two g steps must change the energy by less than lqf_tol too: a stalled Newton step changes nothing
+            cycle += [
+                "  lqf_gold := total_energy;",
+                "  g 2;",
+                "  lqf_gchange := abs(lqf_gold - total_energy);",
+                f"  if {pending} or lqf_gchange > lqf_tol * abs(total_energy) then lqf_cycle_ok := 0;",
+            ]
+        else:
+            # no trailing g steps: they move vertices tangentially, which the normal-restricted problem
+            # leaves alone by design (on the brick at level 2 they lower the area by ~1e-8 relative and
+            # shift the pressure by ~3e-5 relative)
+            cycle += ["  lqf_gchange := 0;", f"  if {pending} then lqf_cycle_ok := 0;"]
+    else:
+        cycle += ["  lqf_change := 0;", "  lqf_gchange := 0;", "  lqf_pchange := 0;", "  lqf_cycle_ok := 1;"]
+    cycle += [
+        f"  if lqf_cycle > 1 then lqf_cpchange := abs({press} - lqf_pcycle);",
+        f"  lqf_pcycle := {press};",
+    ]
     lines += [
-        "  lqf_gold := total_energy;",
-        "  g 2;",
-        "  lqf_gchange := abs(lqf_gold - total_energy);",
-        "  if lqf_change > lqf_tol * abs(total_energy) or lqf_gchange > lqf_tol * abs(total_energy) then lqf_ok := 0;",
-        "}",
-    ] if (use_hessian or iterations_per_level > 0) else [
-        "  lqf_change := 0;",
-        "  lqf_gchange := 0;",
+        "lqf_relax := {",
+        "  lqf_cpchange := -1;",
+        f"  for ( lqf_cycle := 1 ; lqf_cycle <= {max(int(cycles), 1)} ; lqf_cycle += 1 ) {{",
+        *cycle,
+        "  };",
+        "  if lqf_cycle_ok == 0 then lqf_ok := 0;",  # the last cycle of each level counts
         "}",
     ]
     lines += [
         "lqf_report := {",
-        f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g %.17g %d\\n", lqf_level, '
+        f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g %.17g %d %.17g %.17g\\n", lqf_level, '
         f"facet_count, vertex_count, total_energy, {vol}, {press}, lqf_change, lqf_steps, clock, lqf_gchange, "
-        "lqf_newton;",
+        "lqf_newton, lqf_pchange, lqf_cpchange;",
         "}",
     ]
     if coarse_iterations > 0:
@@ -398,8 +441,11 @@ def _tail(text: str, n: int = 60) -> str:
 
 def _parse(stdout: str):
     levels, verts, faces, final = [], {}, [], None
+    indefinite = 0  # "Hessian not positive definite" warnings since the previous level report
     for line in stdout.splitlines():
         if not line.startswith(_MARK):
+            if "Hessian not positive definite" in line:
+                indefinite += 1
             continue
         tok = line.split()
         kind = tok[1]
@@ -407,7 +453,10 @@ def _parse(stdout: str):
             levels.append(dict(level=int(tok[2]), facets=int(tok[3]), vertices=int(tok[4]), area=float(tok[5]),
                                volume=float(tok[6]), pressure=float(tok[7]), energy_change=float(tok[8]),
                                steps=int(tok[9]), clock=float(tok[10]), gradient_step_change=float(tok[11]),
-                               newton=bool(int(tok[12]))))
+                               newton=bool(int(tok[12])), pressure_change=float(tok[13]),
+                               cycle_pressure_change=float(tok[14]) if float(tok[14]) >= 0 else None,
+                               indefinite_hessians=indefinite))
+            indefinite = 0
         elif kind == "FINAL":
             final = dict(energy=float(tok[2]), volume=float(tok[3]), pressure=float(tok[4]), ok=int(tok[5]),
                          done=int(tok[6]), clock=float(tok[7]))
@@ -423,7 +472,8 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
                 timeout_s: float = 600, workdir: str | os.PathLike | None = None, energy_tolerance: float = 1e-10,
                 max_hessian_steps: int = 30, area_tolerance: float | None = None, average: bool = True,
                 equiangulate: bool = True, processes: int = 1, coarse_iterations: int = 0,
-                tiny_edge: float | None = None) -> EvolverResult:
+                tiny_edge: float | None = None, hessian_normal: bool = False, cycles: int = 1,
+                pressure_tolerance: float | None = None) -> EvolverResult:
     """Solve ``problem`` with Surface Evolver and read the final surface back.
 
     ``refine_levels`` is the maximal number of ``r`` refinements (each splits every facet in four);
@@ -437,8 +487,30 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
     with ``V`` / ``u``) run once on the level-0 mesh first: needed when the start is far from equilibrium
     (brick shells start box-shaped; without them ``hessian_seek`` on the coarse mesh stalls ~8 % above the
     minimum area). ``tiny_edge`` (a length at level 0, halved per level) deletes shorter edges (``t``)
-    before each averaging. Raises :class:`EvolverNotFound` without the binary and
-    :class:`EvolverFailed` on a crash, a timeout or unparseable output.
+    before each averaging.
+
+    ``hessian_normal`` (Evolver's toggle of that name) restricts the Newton steps to moves along the vertex
+    normals. Off (the default, kept for compatibility) the Newton steps look for the unrestricted discrete
+    minimum, whose Hessian is indefinite on tangential modes (a triangle mesh lowers its area by sliding
+    vertices into slivers; on the reference brick Evolver warns "Hessian not positive definite", index ~90,
+    at every step): ``hessian_seek`` then creeps downhill, never meets ``energy_tolerance`` and the body
+    pressure jumps by ~0.3 % from step to step, so a level's Δp is a random sample. On, each level solves the
+    normal-restricted discrete problem (tangential positions set by the ``g`` / ``V`` / ``u`` before it): its
+    Hessian is positive definite, ``hessian_seek`` converges in 2-3 steps to energy changes ~1e-16 and
+    pressure changes ~1e-10 relative, and the level values converge as O(h²) (Δp differences 1.56e-4,
+    4.07e-5, 1.04e-5 on the brick, ratio 3.8-3.9). The trailing ``g`` check is skipped then (``g`` moves
+    vertices tangentially and would shift the pressure by ~3e-5). Use it for pressures.
+
+    ``cycles`` repeats the per-level relaxation (``g`` / tidy / ``g``, then Newton) that many times on the
+    same mesh; the level values are those of the last cycle and ``levels[k]["cycle_pressure_change"]`` the
+    (absolute) pressure change over it, a measure of how much the tangential mesh state moves Δp (2e-4,
+    4e-5, 2e-5, 2e-6 relative at levels 0..3 of the brick). ``pressure_tolerance`` (relative, optional, needs a body) makes
+    each Newton loop also run until the pressure changes by less than it, and counts towards ``converged``.
+    ``levels[k]["pressure_change"]`` is the last step's pressure change, ``levels[k]["indefinite_hessians"]``
+    the number of "Hessian not positive definite" warnings since the previous level.
+
+    Raises :class:`EvolverNotFound` without the binary and :class:`EvolverFailed` on a crash, a timeout or
+    unparseable output.
     """
     exe = evolver_executable()
     if exe is None:
@@ -447,7 +519,8 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
     script = _script(refine_levels=refine_levels, iterations_per_level=iterations_per_level, use_hessian=use_hessian,
                      energy_tolerance=energy_tolerance, max_hessian_steps=max_hessian_steps,
                      area_tolerance=area_tolerance, has_body=problem.volume is not None, average=average,
-                     equiangulate=equiangulate, coarse_iterations=coarse_iterations, tiny_edge=tiny_edge)
+                     equiangulate=equiangulate, coarse_iterations=coarse_iterations, tiny_edge=tiny_edge,
+                     hessian_normal=hessian_normal, cycles=cycles, pressure_tolerance=pressure_tolerance)
     tmp = None
     if workdir is None:
         tmp = tempfile.TemporaryDirectory(prefix="liquifab-evolver-")
@@ -493,6 +566,11 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
         bad = [lv["level"] for lv in levels
                if max(lv["energy_change"], lv["gradient_step_change"]) > energy_tolerance * abs(lv["area"])]
         reasons.append(f"energy change above {energy_tolerance:g} (relative) at level(s) {bad}")
+        if pressure_tolerance is not None and problem.volume is not None:
+            pbad = [lv["level"] for lv in levels
+                    if lv["pressure_change"] > pressure_tolerance * abs(lv["pressure"])]
+            if pbad:
+                reasons.append(f"pressure change above {pressure_tolerance:g} (relative) at level(s) {pbad}")
     extrap = None
     if len(levels) >= 2:
         a1, a0 = levels[-1]["area"], levels[-2]["area"]

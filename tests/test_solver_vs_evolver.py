@@ -5,8 +5,9 @@ What is compared, and why:
 
 * **Area: the Richardson-extrapolated values**, each solver extrapolating its own levels 0..LEVEL. The
   level-k meshes are *not* the same discretisation: our Newton moves vertices along the normal with
-  tangential smoothing, Evolver moves them in 3D (``hessian_normal off``) and equiangulates (``u``)
-  - at level 0 Evolver's discrete area is 0.08 % below ours, at level 2 0.003 %. Equal level-k areas
+  tangential smoothing, Evolver alternates 3D gradient steps, vertex averaging (``V``) and equiangulation
+  (``u``) with normal-only Newton steps - at level 0 Evolver's discrete area is 0.15 % below ours, at
+  level 2 0.009 %. Equal level-k areas
   would be a coincidence, not a check; both extrapolations estimate the same continuum area.
 * **H = Δp/2**: our extrapolated multiplier against Evolver's extrapolated body pressure (both sign
   conventions: Δp > 0 when the surface bulges out of the liquid; the brick's H is negative).
@@ -15,6 +16,36 @@ What is compared, and why:
 
 LEVEL = 2 is the finest level of a default brick solve (23.5k vertices, 47k faces), so this is the
 comparison "at the finest level both reach". The two solvers run concurrently (Evolver is a subprocess).
+
+Evolver's schedule (EVOLVER_SCHEDULE) uses ``hessian_normal=True``: with the full 3D Newton
+(``hessian_normal off``, the bridge's default) the brick's Hessian is indefinite on tangential modes, the
+pressure jumps by ~0.3 % per Newton step and no level converges; the old comparison (H 7e-4 apart,
+surfaces 0.052 / 0.055 mm) measured that, not a disagreement: the old Evolver level-2 surface lies 0.051 /
+0.055 mm from the converged one. Measured with the schedule below (evolver 2.70; Δp per level, pressure
+change of the last Newton step < 1e-11 relative, over the last relaxation cycle 2.4e-4, 4.8e-5, 1.9e-5):
+
+=====  =======  ==============  ==============  ==============  ==============
+level  facets   Evolver area    Evolver Δp      ours area       ours Δp
+=====  =======  ==============  ==============  ==============  ==============
+0      2864     29503.452       -0.00865888     29548.584       -0.00872360
+1      11456    29384.711       -0.00850364     29395.509       -0.00851059
+2      45824    29355.398       -0.00846271     29358.139       -0.00846388
+3      183296   29348.120       -0.00845224     29348.818       -0.00845253
+=====  =======  ==============  ==============  ==============  ==============
+
+(level 3 is not run here: Evolver 2.5 CPU-minutes, ours 5). Δp differences level to level: Evolver 1.55e-4,
+4.09e-5, 1.05e-5 (ratios 3.8, 3.9: O(h²)); ours 2.13e-4, 4.67e-5, 1.14e-5 (ratios 4.56, 4.11: an h⁴ term
+at the coarse levels). Extrapolated H = Δp/2: Evolver from levels 1-2 -0.00422454, from 2-3 -0.00422438
+(± 4e-5 relative: the change between the two); ours from 1-2 -0.00422416, from 2-3 -0.00422437. Ours
+against Evolver: 9e-5 from levels 1-2 (what this module tests), 2e-6 from levels 2-3. Areas: ours
+29345.682 (1-2) / 29345.712 (2-3), Evolver 29345.63 / 29345.70: within 2e-6.
+
+Surfaces at level 2: Hausdorff 0.037 mm (outer), 0.026 mm (inner); 99th percentiles 0.013 / 0.021 mm.
+Part of it is discretisation: the same comparison between Evolver's own levels 2 and 3 gives 0.019 /
+0.023 mm (the chord sag of the 2 mm rim polygon on the r = 25 / 20 mm circles, h²/(8r) = 0.020 / 0.025 mm,
+and an O(h²) outward offset of the vertices, median 0.008 mm, that makes up the volume the triangles'
+sag loses). Our level-2 vertices lie within 0.015 mm of Evolver's level-3 surface, and the two level-3
+surfaces are 0.012 / 0.008 mm apart (99th percentiles 0.003 / 0.005 mm): the difference shrinks as h².
 """
 
 from __future__ import annotations
@@ -40,18 +71,20 @@ LEVEL = 2
 """Finest common level (0 = the coarse size/10 mesh)."""
 AREA_RTOL = 2e-4
 H_RTOL = 2e-4
-"""The issue's target for H against Evolver. Not met yet: measured 7.3e-4 (Evolver's pressure still drifts at
-level 2 and our own H error estimate is 4e-4), so its test is an expected failure."""
+"""The issue's target for H against Evolver: measured 9e-5 (see the module docstring)."""
 H_RTOL_DEFAULT = 1e-3
 """The accuracy a default brick solve promises for H (README): this one must hold."""
 HAUSDORFF_MM = 0.05
-"""The issue's target. Measured 0.052 (outer) and 0.055 mm (inner): the level-2 surfaces are offset almost
-uniformly (99th percentile 0.048 mm), the same discrepancy as in H; an expected failure until settled."""
-HAUSDORFF_GUARD_MM = 0.08
-"""What holds today (a regression guard, not the target)."""
-EVOLVER_SCHEDULE = dict(coarse_iterations=1000, tiny_edge=0.8)
+"""The issue's target. Measured 0.037 (outer) and 0.026 mm (inner) at level 2, of which up to ~0.02 mm is
+discretisation (Evolver's levels 2 and 3 differ by 0.019 / 0.023 mm)."""
+EVOLVER_SCHEDULE = dict(coarse_iterations=1000, tiny_edge=0.8, hessian_normal=True, cycles=2,
+                        pressure_tolerance=1e-8)
 """1000 conjugate-gradient steps on the box-shaped coarse start (without them Evolver's Newton stalls 8 %
-above the minimum area), tiny edges (< 0.1 × the 8 mm coarse edge, halved per level) deleted."""
+above the minimum area), tiny edges (< 0.1 × the 8 mm coarse edge, halved per level) deleted; normal-only
+Newton (converges in 3 steps per cycle, pressure to ~1e-11) and two relaxation cycles per level (the first
+leaves Δp 2e-4 / 4e-5 / 2e-5 relative from the second at levels 0 / 1 / 2). About 35 s of CPU."""
+EVOLVER_PRESSURE_RTOL = 1e-8
+"""Every Evolver level must have converged: the last Newton step changes Δp by less than this."""
 
 
 def reference_problem():
@@ -102,6 +135,19 @@ def test_same_problem_same_meshes(both):
     assert ours.volume == pytest.approx(60000.0, rel=1e-9)
 
 
+def test_evolver_levels_converged(both):
+    _, ev = both
+    assert ev.converged, ev.reason
+    for lv in ev.levels:
+        assert lv["indefinite_hessians"] == 0, lv
+        assert lv["pressure_change"] <= EVOLVER_PRESSURE_RTOL * abs(lv["pressure"]), lv
+        assert lv["cycle_pressure_change"] <= 1e-3 * abs(lv["pressure"]), lv
+    # Δp converges as O(h²): the level-to-level differences shrink by about 4
+    p = [lv["pressure"] for lv in ev.levels]
+    ratio = (p[1] - p[0]) / (p[2] - p[1])
+    assert 3.0 <= ratio <= 5.0, p
+
+
 def test_extrapolated_area_agrees(both):
     ours, ev = both
     ev_area, _ = _extrapolate([lv["area"] for lv in ev.levels])
@@ -115,7 +161,6 @@ def test_mean_curvature_agrees_to_the_default_accuracy(both):
     assert rel(ours.mean_curvature, ev_dp / 2) <= H_RTOL_DEFAULT, (ours.mean_curvature, ev_dp / 2)
 
 
-@pytest.mark.xfail(reason="H agrees to 7e-4, not yet to the issue's 2e-4 (see H_RTOL)", strict=False)
 def test_mean_curvature_agrees(both):
     ours, ev = both
     ev_dp, _ = _extrapolate([lv["pressure"] for lv in ev.levels])
@@ -130,11 +175,16 @@ def _distance(both, label) -> float:
 
 
 @pytest.mark.parametrize("label", [OUTER, INNER], ids=["outer", "inner"])
-def test_surfaces_close(both, label):
-    assert _distance(both, label) <= HAUSDORFF_GUARD_MM
-
-
-@pytest.mark.xfail(reason="0.052 / 0.055 mm measured against the 0.05 mm target (see HAUSDORFF_MM)", strict=False)
-@pytest.mark.parametrize("label", [OUTER, INNER], ids=["outer", "inner"])
 def test_surfaces_within_hausdorff(both, label):
     assert _distance(both, label) <= HAUSDORFF_MM
+
+
+def test_schedule_script_options():
+    kw = dict(refine_levels=1, iterations_per_level=20, use_hessian=True, energy_tolerance=1e-10,
+              max_hessian_steps=30, area_tolerance=None, has_body=True, average=True, equiangulate=True)
+    default = evolver._script(**kw)
+    assert "hessian_normal off" in default and "g 2;" in default and "lqf_cycle <= 1 " in default
+    assert "lqf_ptol := -1.0" in default
+    normal = evolver._script(**kw, hessian_normal=True, cycles=2, pressure_tolerance=1e-8)
+    assert "hessian_normal on" in normal and "g 2;" not in normal and "lqf_cycle <= 2 " in normal
+    assert "lqf_ptol := 1e-08" in normal
