@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -61,35 +61,61 @@ def _ring_margin(spec: BrickSpec) -> float:
     return max(thickness) if thickness else spec.size / 20.0
 
 
+@dataclass(frozen=True)
+class NamedVolumes:
+    """The named volumes of a shell brick found on its coarse mesh, mm³, and the mesh at the last one
+    found (a good start for the solve at that volume)."""
+
+    closing: float
+    uniform: float | None
+    state: tuple[np.ndarray, np.ndarray]
+
+
+def search_start_volume(spec: BrickSpec, problem) -> float:
+    """Where the named-volume searches start: the shell comfortably closed but far from the box start."""
+    return min(geometry.volume(problem.vertices, problem.faces), SEARCH_START_FRACTION * spec.size**3)
+
+
+def named_volumes(spec: BrickSpec, settings: SolverSettings | None = None, *, uniform: bool = True,
+                  progress: Callable[[str, dict], None] | None = None) -> NamedVolumes:
+    """The closing volume (and, with ``uniform``, the uniform-thickness volume) of a shell brick, by
+    continuation on the coarse mesh. Raises ValueError when no closing volume is found.
+
+        >>> found = named_volumes(spec, uniform=False)      # doctest: +SKIP
+        >>> round(found.closing)                            # doctest: +SKIP
+    """
+    problem = brick_problem(spec, settings)
+    closing, state = closing_volume(problem, start_volume=search_start_volume(spec, problem), progress=progress)
+    if not uniform:
+        return NamedVolumes(closing, None, state)
+    volume, uniform_state = uniform_volume(replace(problem, vertices=state[0], faces=state[1]), closing=closing,
+                                           closing_state=state, margin=_ring_margin(spec), progress=progress)
+    return NamedVolumes(closing, volume, uniform_state)
+
+
 def solve_brick(spec: BrickSpec, settings: SolverSettings | None = None, *,
                 progress: Callable[[str, dict], None] | None = None, should_stop=None) -> SolveResult:
     """Solve one brick, resolving a named volume first (on the coarse mesh, by continuation)."""
     settings = settings or SolverSettings()
     volume = spec.volume
     problem = brick_problem(spec, settings)
-    # a search starts where the shell is comfortably closed but far from the box-shaped start
-    start_volume = min(geometry.volume(problem.vertices, problem.faces), SEARCH_START_FRACTION * spec.size**3)
     named: dict[str, float] = {}
     if volume == "zero-pressure" or (volume is None and spec.model == "sheet"):
         target = None
     elif volume in ("closing", "uniform"):
-        closing, closing_state = closing_volume(problem, start_volume=start_volume, progress=progress)
-        named["closing_volume_mm3"] = closing
-        target = closing
-        problem = replace(problem, vertices=closing_state[0], faces=closing_state[1])
-        if volume == "uniform":
-            target, uniform_state = uniform_volume(problem, closing=closing, closing_state=closing_state,
-                                                   margin=_ring_margin(spec), progress=progress)
-            named["uniform_volume_mm3"] = target
-            problem = replace(problem, vertices=uniform_state[0], faces=uniform_state[1])
+        found = named_volumes(spec, settings, uniform=volume == "uniform", progress=progress)
+        named["closing_volume_mm3"] = found.closing
+        target = found.closing if found.uniform is None else found.uniform
+        if found.uniform is not None:
+            named["uniform_volume_mm3"] = found.uniform
+        problem = replace(problem, vertices=found.state[0], faces=found.state[1])
     else:
         target = float(volume)
     result = solve(replace(problem, volume=target), settings, levels=brick_levels(spec, settings), progress=progress,
                    should_stop=should_stop)
     if spec.model == "shell" and result.thickness_min is not None and result.thickness_min < 0 and volume != "closing":
         try:
-            closing, _ = closing_volume(brick_problem(spec, settings), start_volume=start_volume)
-            hint = f"; the closing volume is about {closing:.0f} mm³"
+            hint = f"; the closing volume is about {named_volumes(spec, settings, uniform=False).closing:.0f} mm³"
         except ValueError:
             hint = ""
         raise SolveError(f"volume: {result.volume:.0f} mm³ is below the closing volume: the inner and outer surfaces "

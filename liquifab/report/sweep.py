@@ -112,30 +112,16 @@ def run_sweep(spec, settings, parameter: str, values: list[float], *,
 
 def named_volumes(spec, settings) -> dict[str, float]:
     """The closing and the uniform-thickness volume of ``spec`` (coarse mesh, as the solve stage finds them)."""
-    from dataclasses import replace
-
     from liquifab import solving
-    from solver import geometry
-    from solver.solve import closing_volume, uniform_volume
 
-    problem = solving.brick_problem(spec, settings)
-    start = geometry.volume(problem.vertices, problem.faces)
-    fraction = getattr(solving, "SEARCH_START_FRACTION", None)  # same start as solve_brick's named volumes
-    if fraction is not None:
-        start = min(start, fraction * spec.size**3)
     try:
-        closing, state = closing_volume(problem, start_volume=start)
+        found = solving.named_volumes(spec, settings)
     except ValueError:
-        return {}
-    found = {"closing volume": float(closing)}
-    vertices, faces = state
-    try:
-        uniform, _ = uniform_volume(replace(problem, vertices=vertices, faces=faces), closing=closing,
-                                    closing_state=state, margin=solving._ring_margin(spec))
-        found["uniform volume"] = float(uniform)
-    except ValueError:
-        pass
-    return found
+        try:
+            return {"closing volume": float(solving.named_volumes(spec, settings, uniform=False).closing)}
+        except ValueError:
+            return {}
+    return {"closing volume": float(found.closing), "uniform volume": float(found.uniform)}
 
 
 def _cell(value) -> str:
