@@ -130,15 +130,24 @@ def vertex_mean_curvature(problem: Problem, V: np.ndarray) -> np.ndarray:
     return H
 
 
-def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.ndarray) -> np.ndarray:
-    """Move along ``direction`` (n, 3) until the volume is ``target`` (scalar Newton, cubic in s)."""
+def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.ndarray,
+                    gradient: np.ndarray | None = None) -> np.ndarray:
+    """Move along ``direction`` (n, 3) until the volume is ``target``: one Newton step on the slope from
+    ``gradient`` (∂Vol/∂V at ``V``, computed when not given), then secant steps on volumes alone (the
+    volume along a line is a cubic, so a few cheap evaluations reach round-off)."""
+    if gradient is None:
+        gradient = geo.volume_gradient(V, F)
+    slope = float(np.einsum("ij,ij->", gradient, direction))
+    s_prev, error_prev = 0.0, geo.volume(V, F) - target
+    if slope == 0 or abs(error_prev) <= 1e-15 * abs(target):
+        return V
+    s = -error_prev / slope
     for _ in range(8):
-        error = geo.volume(V, F) - target
-        slope = float(np.einsum("ij,ij->", geo.volume_gradient(V, F), direction))
-        if slope == 0 or abs(error) <= 1e-15 * abs(target):
+        error = geo.volume(V + s * direction, F) - target
+        if abs(error) <= 1e-15 * abs(target) or error == error_prev:
             break
-        V = V - (error / slope) * direction
-    return V
+        s, s_prev, error_prev = s - error * (s - s_prev) / (error - error_prev), s, error
+    return V + s * direction
 
 
 SMOOTHING_ITERATIONS = 30
@@ -168,7 +177,8 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
     unit vertex area, times the length scale, is below ``force_tolerance`` and the averaging moves no
     vertex by more than ``smoothing_tolerance`` of the length scale. ``callback(record)`` sees every
     iteration; ``should_stop()`` returning True raises :class:`Interrupted`. ``smoothing_iterations``
-    (default :data:`SMOOTHING_ITERATIONS`) bounds the iterations that average the mesh.
+    (default :data:`SMOOTHING_ITERATIONS`) bounds the iterations that average the mesh first; averaging
+    resumes when a triangle angle falls below 10° (at most :data:`SMOOTHING_ITERATIONS` per level).
     """
     start = time.perf_counter()
     F = problem.faces
@@ -182,10 +192,14 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
     mu = 1.0 / scale**2
     mu_floor = 1e-12 / scale**2
     edge = float(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1).mean())
-    smoothing_budget = SMOOTHING_ITERATIONS if smoothing_iterations is None else smoothing_iterations
-    smoothing = smoothing_budget > 0
+    # averaging runs first for ``smoothing_iterations``; later only to rescue triangles that get too thin,
+    # within SMOOTHING_ITERATIONS per level in all
+    smoothing_budget = SMOOTHING_ITERATIONS
+    smoothing_left = SMOOTHING_ITERATIONS if smoothing_iterations is None else smoothing_iterations
+    smoothing = smoothing_left > 0
     adjacency = None
     pattern, pattern_faces, pattern_movable = None, None, None
+    angle_before = None
     history: list[dict] = []
     lam = 0.0
     converged, reason = False, f"iteration budget ({max_iterations}) exhausted"
@@ -203,11 +217,13 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             if flipped or adjacency is None:
                 adjacency = vertex_adjacency(F, len(V))
             smoothed = tangential_smoothing(problem, V, adjacency=adjacency)
+            angle_before = None  # the mesh moved: measure it again
             smoothing_move = float(np.abs(smoothed - V).max() / edge) if len(V) else 0.0
             V = smoothed
             # once the mesh has relaxed, freeze it tangentially so Newton converges quadratically
             smoothing_budget -= 1
-            smoothing = smoothing_move > smoothing_tolerance and smoothing_budget > 0
+            smoothing_left -= 1
+            smoothing = smoothing_move > smoothing_tolerance and min(smoothing_budget, smoothing_left) > 0
         else:
             smoothing_move = 0.0
         directions = motion_directions(problem, V)
@@ -218,7 +234,8 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             current_volume = geo.volume(V, F)
             step_limit = VOLUME_STEP * abs(current_volume)
             target = current_volume + float(np.clip(final_target - current_volume, -step_limit, step_limit))
-            V = _restore_volume(V, F, target, (B @ (Bt @ geo.volume_gradient(V, F).ravel())).reshape(-1, 3))
+            gradient = geo.volume_gradient(V, F)
+            V = _restore_volume(V, F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
         A = geo.area(V, F, w)
         gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
         gV_q = Bt @ geo.volume_gradient(V, F).ravel()
@@ -242,7 +259,8 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             pattern, pattern_faces, pattern_movable = geo.PairPattern(F, movable, len(V)), F, movable
         K = pattern.matrix(geo.directional_hessian(V, F, directions, w, lam if constrained else 0.0)).tocsc()
         D = sp.diags(vertex_area)
-        angle_before = geo.triangle_quality(V, free_faces)[0] if len(free_faces) else 90.0
+        if angle_before is None:
+            angle_before = geo.triangle_quality(V, free_faces)[0] if len(free_faces) else 90.0
         accepted = False
         for _attempt in range(14):
             system = (K + mu * D).tocsc()
@@ -265,8 +283,8 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
                 continue
             trial = V + (B @ dq).reshape(-1, 3)
             if constrained:
-                direction = (B @ (Bt @ geo.volume_gradient(trial, F).ravel())).reshape(-1, 3)
-                trial = _restore_volume(trial, F, target, direction)
+                gradient = geo.volume_gradient(trial, F)
+                trial = _restore_volume(trial, F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
             trial_area = geo.area(trial, F, w)
             trial_angle = geo.triangle_quality(trial, free_faces)[0] if len(free_faces) else 90.0
             # a step may not crush triangles: it keeps at least half of the smallest angle (a trust region)
@@ -284,9 +302,9 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
             else:
                 reason = "no step reduces the area (stalled at a saddle or at round-off)"
             break
-        angle, _ = geo.triangle_quality(V, free_faces) if len(free_faces) else (90.0, 1.0)
+        angle = angle_before = trial_angle  # the accepted trial is the new V
         if angle < 10.0 and smoothing_budget > 0:
-            smoothing = True
+            smoothing, smoothing_left = True, smoothing_budget
         if not np.isfinite(angle) or angle < min_angle_deg:
             reason = (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "
                       "surface spans these boundaries at this volume")

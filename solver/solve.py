@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from solver import geometry as geo
-from solver.newton import solve_level, stability, vertex_mean_curvature
+from solver.newton import SMOOTHING_ITERATIONS, solve_level, stability, vertex_mean_curvature
 from solver.problem import Problem
 from solver.refine import refine
 from solver.result import INNER, OUTER, SolveResult
@@ -27,9 +27,13 @@ Progress = Callable[[str, dict], None]
 
 EXTRA_LEVELS = 2
 """Levels a solve may add beyond ``levels`` when the area error estimate misses the tolerance."""
-REFINED_SMOOTHING_ITERATIONS = 5
-"""Averaging iterations on a refined level (its parent was averaged already; the new midpoints only need
-to settle)."""
+REFINED_SMOOTHING_ITERATIONS = 0
+"""Averaging iterations on a refined level. None: a refined level is its parent's midpoint subdivision
+moved along the normals only, so the levels form a nested family (clean O(h²) behaviour for Richardson
+extrapolation) and each costs a few Newton steps. Measured on the reference brick: 0 or 5 iterations give
+the same extrapolated area to 4e-6 and H to 6e-5 (0 is 2× faster); the parent was averaged already. A
+level that fails this way is solved again from its refined start with averaging (the Schwarz P cell's
+sliding boundaries need it at level 1)."""
 MAX_FACES = 800_000
 """No automatic refinement beyond this many faces (about 1.5 GB of solver memory)."""
 
@@ -132,6 +136,13 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
                                    should_stop=should_stop, min_angle_deg=min_angle_deg,
                                    flips=level == 0,  # a refined level keeps its parent's connectivity
                                    smoothing_iterations=None if level == 0 else REFINED_SMOOTHING_ITERATIONS)
+        seconds = level_result.seconds
+        if not level_result.converged and level and REFINED_SMOOTHING_ITERATIONS < SMOOTHING_ITERATIONS:
+            # the fast path (no averaging) failed: the same level again from its refined start, averaged
+            iterations += level_result.iterations
+            level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
+                                       should_stop=should_stop, min_angle_deg=min_angle_deg, flips=False)
+            seconds += level_result.seconds
         current = replace(current, vertices=level_result.vertices, faces=level_result.faces)
         iterations += level_result.iterations
         area_now = geo.area(current.vertices, current.faces, current.tension)
@@ -139,7 +150,7 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
         multipliers.append(level_result.multiplier)
         records.append({"level": level, "vertices": len(current.vertices), "faces": len(current.faces),
                         "area": area_now, "multiplier": level_result.multiplier, "iterations": level_result.iterations,
-                        "converged": level_result.converged, "seconds": level_result.seconds})
+                        "converged": level_result.converged, "seconds": seconds})
         if progress is not None:
             progress("level", records[-1])
         if level == 0 and level_result.converged:
