@@ -33,7 +33,9 @@ TARGET_MEMORY_GB = 2.0
 BRICK_LEVELS = 4  # levels 0..3: 2940, 11760, 47040, 188160 triangles
 CATENOID_AREA = 5.991797   # reference/benchmarks.md, h = 1, R = 1
 BRIDGE_AREA, BRIDGE_DP = 13.931751, 1.168541
-EVOLVER_BRICK = dict(coarse_iterations=1000, tiny_edge=0.8)
+EVOLVER_BRICK = dict(coarse_iterations=1000, tiny_edge=0.8, hessian_normal=True, cycles=2, pressure_tolerance=1e-8)
+"""Evolver's brick schedule, as in tests/test_solver_vs_evolver.py: every level converged (normal-only Newton,
+two relaxation cycles), so its time is that of a converged answer, not of a stalled one."""
 
 
 def _problem(case: str):
