@@ -136,6 +136,8 @@ def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.n
 SMOOTHING_ITERATIONS = 30
 """Iterations per level that may average and flip the mesh; after them it is frozen tangentially so that
 Newton's method converges quadratically (averaging converges only linearly)."""
+REMESH_REASON = "remesh requested (mesh quality)"
+"""The reason of a level that ``remesh_check`` stopped."""
 VOLUME_STEP = 0.1
 """Largest relative volume change per iteration while a level walks to its target volume."""
 
@@ -152,14 +154,16 @@ def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_
 
 def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance: float = 1e-6,
                 smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, flips: bool = True, callback=None,
-                should_stop=None) -> LevelResult:
+                should_stop=None, remesh_check=None) -> LevelResult:
     """Iterate to equilibrium of ``problem`` from its current vertices.
 
     Each iteration: vertex averaging in the tangent planes (mesh quality), exact volume restoration, and
     one damped Newton step on the normal displacements. Converged when the largest normal force per
     unit vertex area, times the length scale, is below ``force_tolerance`` and the averaging moves no
     vertex by more than ``smoothing_tolerance`` of the length scale. ``callback(record)`` sees every
-    iteration; ``should_stop()`` returning True raises :class:`Interrupted`.
+    iteration; ``should_stop()`` returning True raises :class:`Interrupted`. ``remesh_check(V, F)``
+    returning True after an accepted step ends the level early with :data:`REMESH_REASON` (the caller
+    remeshes and continues; see :func:`solver.adapt.solve_level_adaptive`).
     """
     start = time.perf_counter()
     F = problem.faces
@@ -274,6 +278,9 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
         angle, _ = geo.triangle_quality(V, free_faces) if len(free_faces) else (90.0, 1.0)
         if angle < 10.0 and smoothing_budget > 0:
             smoothing = True
+        if remesh_check is not None and remesh_check(V, F):  # solver.adapt remeshes and continues the level
+            reason = REMESH_REASON
+            break
         if not np.isfinite(angle) or angle < min_angle_deg:
             reason = (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "
                       "surface spans these boundaries at this volume")

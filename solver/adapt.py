@@ -1,0 +1,461 @@
+"""Remeshing to a target edge length: edge splits, edge collapses, flips and tangential smoothing.
+
+Pure functions on a :class:`~solver.problem.Problem` (Botsch–Kobbelt style incremental remeshing, kept
+inside the solver's constraints)::
+
+    >>> from solver import shapes
+    >>> p = shapes.catenoid(radius=1.0, height=1.0, edge=0.3)
+    >>> q = remesh(p, target=0.15)
+    >>> check_invariants(q)          # circle vertices on their circles, manifold, oriented
+    >>> bool(len(q.faces) > len(p.faces))
+    True
+
+Rules that keep the problem's meaning:
+
+* An edge is split (longer than ``4/3·target``) when it is interior to one free surface, runs along a
+  pinning circle (the new vertex goes *exactly* onto the circle at the mid angle, as in
+  :func:`solver.refine.refine`, and is pinned), or runs along a sliding boundary on a plane (the new
+  vertex slides on that plane). Edges inside fixed (tension-0) facets are never split otherwise.
+* An edge is collapsed (shorter than ``4/5·target``) only inside one free surface (every face around the
+  removed vertex free and of one label). A pinned or fixed vertex never moves: a free neighbour collapses
+  onto it; two constrained vertices are never merged, except two vertices sliding on one plane along
+  their boundary (merged at the midpoint, which lies on the plane). A collapse is refused when it would
+  break the link condition (a non-manifold edge or a duplicated face), flip or crush a face normal, or
+  create an edge longer than ``4/3·target``.
+* Flips (:func:`solver.remesh.equiangulate`) and tangential vertex averaging
+  (:func:`solver.newton.tangential_smoothing`) follow.
+
+Orientation is kept by construction (faces are rewritten with their vertex order), and the per-vertex
+arrays (``fixed``, ``vertex_circle``, ``vertex_angle``, ``vertex_plane``) follow every vertex.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from solver import geometry as geo
+from solver.problem import Problem
+from solver.remesh import equiangulate
+from solver.topology import edge_faces
+
+SPLIT_RATIO = 4.0 / 3.0
+COLLAPSE_RATIO = 4.0 / 5.0
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+class _Mesh:
+    """Mutable lists for incremental edits; faces may be tombstoned (None) and compacted at the end."""
+
+    def __init__(self, problem: Problem):
+        self.V = [np.asarray(v, float) for v in problem.vertices]
+        self.F = [list(map(int, f)) for f in problem.faces]
+        self.label = [int(x) for x in problem.face_labels]
+        self.fixed = [bool(x) for x in problem.fixed]
+        self.circle = [int(x) for x in problem.vertex_circle]
+        self.angle = [float(x) for x in problem.vertex_angle]
+        self.plane = [int(x) for x in problem.vertex_plane]
+        self.free_label = {int(k): v > 0 for k, v in zip(problem.face_labels, problem.tension)}
+        self.circles = problem.circles
+        self.vf: list[set[int]] = [set() for _ in self.V]
+        for i, f in enumerate(self.F):
+            for v in f:
+                self.vf[v].add(i)
+
+    # --- queries ---------------------------------------------------------------------------------
+    def edge_faces(self, a: int, b: int) -> list[int]:
+        return [f for f in self.vf[a] if b in self.F[f]]
+
+    def neighbours(self, a: int) -> set[int]:
+        out = set()
+        for f in self.vf[a]:
+            out.update(self.F[f])
+        out.discard(a)
+        return out
+
+    def is_free_face(self, f: int) -> bool:
+        return self.free_label[self.label[f]]
+
+    def length(self, a: int, b: int) -> float:
+        return float(np.linalg.norm(self.V[a] - self.V[b]))
+
+    def constrained(self, v: int) -> bool:
+        return self.fixed[v] or self.circle[v] >= 0 or self.plane[v] >= 0
+
+    # --- edits -----------------------------------------------------------------------------------
+    def add_vertex(self, x, fixed=False, circle=-1, angle=0.0, plane=-1) -> int:
+        self.V.append(np.asarray(x, float))
+        self.fixed.append(bool(fixed))
+        self.circle.append(int(circle))
+        self.angle.append(float(angle))
+        self.plane.append(int(plane))
+        self.vf.append(set())
+        return len(self.V) - 1
+
+    def set_face(self, f: int, corners: list[int]) -> None:
+        for v in self.F[f]:
+            self.vf[v].discard(f)
+        self.F[f] = corners
+        for v in corners:
+            self.vf[v].add(f)
+
+    def add_face(self, corners: list[int], label: int) -> int:
+        self.F.append(corners)
+        self.label.append(label)
+        for v in corners:
+            self.vf[v].add(len(self.F) - 1)
+        return len(self.F) - 1
+
+    def remove_face(self, f: int) -> None:
+        for v in self.F[f]:
+            self.vf[v].discard(f)
+        self.F[f] = None
+
+    def problem(self, template: Problem) -> Problem:
+        used = sorted({v for f in self.F if f is not None for v in f})
+        index = -np.ones(len(self.V), np.int64)
+        index[used] = np.arange(len(used))
+        keep = [i for i, f in enumerate(self.F) if f is not None]
+        F = index[np.array([self.F[i] for i in keep], np.int64)] if keep else np.zeros((0, 3), np.int64)
+        return replace(template, vertices=np.array([self.V[i] for i in used], float).reshape(-1, 3), faces=F,
+                       face_labels=np.array([self.label[i] for i in keep], template.face_labels.dtype),
+                       fixed=np.array([self.fixed[i] for i in used], bool),
+                       vertex_circle=np.array([self.circle[i] for i in used], template.vertex_circle.dtype),
+                       vertex_angle=np.array([self.angle[i] for i in used], float),
+                       vertex_plane=np.array([self.plane[i] for i in used], template.vertex_plane.dtype))
+
+
+def _edge_kind(m: _Mesh, a: int, b: int, faces: list[int]) -> str | None:
+    """'interior' (inside one free surface), 'circle' (along a pinning circle), 'plane' (along a sliding
+    boundary), or None (inside fixed facets, or anything else: left alone)."""
+    labels = {m.label[f] for f in faces}
+    boundaryish = len(faces) == 1 or len(labels) > 1
+    if boundaryish and m.circle[a] >= 0 and m.circle[a] == m.circle[b]:
+        return "circle"
+    if boundaryish and m.plane[a] >= 0 and m.plane[a] == m.plane[b] and any(m.is_free_face(f) for f in faces):
+        return "plane"
+    if len(faces) == 2 and len(labels) == 1 and all(m.is_free_face(f) for f in faces):
+        return "interior"
+    return None
+
+
+def _split(m: _Mesh, a: int, b: int, kind: str, faces: list[int]) -> int:
+    if kind == "circle":
+        c = m.circle[a]
+        start = m.angle[a]
+        theta = start + 0.5 * _wrap(m.angle[b] - start)
+        new = m.add_vertex(m.circles[c].point(theta), fixed=True, circle=c, angle=theta)
+    elif kind == "plane":
+        new = m.add_vertex(0.5 * (m.V[a] + m.V[b]), plane=m.plane[a])
+    else:
+        new = m.add_vertex(0.5 * (m.V[a] + m.V[b]))
+    for f in faces:
+        corners = m.F[f]
+        k = corners.index(a)
+        # rotate so that the edge is (p, q) with r opposite, in the face's own order
+        p, q, r = corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]
+        if q != b:  # the edge is (r, p) in this face's order: rotate once more
+            p, q, r = r, p, q
+        m.set_face(f, [p, new, r])
+        m.add_face([new, q, r], m.label[f])
+    return new
+
+
+def split_long_edges(problem: Problem, target: float, ratio: float = SPLIT_RATIO) -> tuple[Problem, int]:
+    """Split every splittable edge longer than ``ratio·target`` (longest first, repeatedly)."""
+    m = _Mesh(problem)
+    total = 0
+    for _ in range(12):
+        candidates = []
+        seen = set()
+        for f, corners in enumerate(m.F):
+            if corners is None:
+                continue
+            for k in range(3):
+                a, b = corners[k], corners[(k + 1) % 3]
+                key = (min(a, b), max(a, b))
+                if key in seen:
+                    continue
+                seen.add(key)
+                length = m.length(a, b)
+                if length > ratio * target:
+                    candidates.append((length, key))
+        if not candidates:
+            break
+        candidates.sort(reverse=True)
+        touched: set[int] = set()
+        done = 0
+        for _length, (a, b) in candidates:
+            faces = m.edge_faces(a, b)
+            if touched.intersection(faces):
+                continue
+            kind = _edge_kind(m, a, b, faces)
+            if kind is None:
+                continue
+            touched.update(faces)
+            new = _split(m, a, b, kind, faces)
+            touched.update(m.vf[new])
+            done += 1
+        total += done
+        if done == 0:
+            break
+    return m.problem(problem), total
+
+
+def _face_normal(x: np.ndarray) -> np.ndarray:
+    return np.cross(x[1] - x[0], x[2] - x[0])
+
+
+def _min_angle(x: np.ndarray) -> float:
+    best = math.pi
+    for k in range(3):
+        u, w = x[(k + 1) % 3] - x[k], x[(k + 2) % 3] - x[k]
+        nu, nw = np.linalg.norm(u), np.linalg.norm(w)
+        if nu == 0 or nw == 0:
+            return 0.0
+        best = min(best, math.acos(max(-1.0, min(1.0, float(u @ w) / (nu * nw)))))
+    return best
+
+
+def _try_collapse(m: _Mesh, a: int, b: int, target: float, max_length: float) -> bool:
+    """Collapse edge (a, b), removing one endpoint. Returns False (mesh unchanged) when refused."""
+    faces = m.edge_faces(a, b)
+    if len(faces) != 2:
+        return False
+    kind = _edge_kind(m, a, b, faces)
+    ca, cb = m.constrained(a), m.constrained(b)
+    if kind == "interior":
+        if ca and cb:
+            return False
+        if ca:  # b goes onto a
+            keep, gone, x = a, b, m.V[a]
+        elif cb:
+            keep, gone, x = b, a, m.V[b]
+        else:
+            keep, gone, x = a, b, 0.5 * (m.V[a] + m.V[b])
+    else:
+        return False
+    # every face around the removed vertex (and around the kept one, if it moves) is one free surface
+    movers = [gone] if np.array_equal(x, m.V[keep]) else [gone, keep]
+    for v in movers:
+        if m.constrained(v) and v == gone:
+            return False
+        if not all(m.is_free_face(f) and m.label[f] == m.label[faces[0]] for f in m.vf[v]):
+            return False
+    # link condition: the common neighbours are exactly the two apexes
+    apexes = {next(v for v in m.F[f] if v != a and v != b) for f in faces}
+    if len(apexes) != 2 or (m.neighbours(a) & m.neighbours(b)) != apexes:
+        return False
+    # a vertex of degree 3 would be left with a doubled face
+    for c in apexes:
+        if len(m.vf[c]) <= 3:
+            return False
+    # no flipped or crushed faces, no edge longer than the split threshold
+    changed = (m.vf[a] | m.vf[b]) - set(faces)
+    for f in changed:
+        old = np.array([m.V[v] for v in m.F[f]])
+        new = np.array([x if v in (a, b) else m.V[v] for v in m.F[f]])
+        n0, n1 = _face_normal(old), _face_normal(new)
+        l0, l1 = np.linalg.norm(n0), np.linalg.norm(n1)
+        if l1 <= 1e-12 * target * target or n0 @ n1 < 0.5 * l0 * l1:
+            return False
+        if _min_angle(new) < math.radians(5.0) and _min_angle(new) < _min_angle(old):
+            return False
+        for k in range(3):
+            if np.linalg.norm(new[k] - new[(k + 1) % 3]) > max_length:
+                return False
+    for f in faces:
+        m.remove_face(f)
+    for f in list(m.vf[gone]):
+        m.set_face(f, [keep if v == gone else v for v in m.F[f]])
+    m.V[keep] = np.asarray(x, float).copy()
+    return True
+
+
+def collapse_short_edges(problem: Problem, target: float, ratio: float = COLLAPSE_RATIO,
+                         max_ratio: float = SPLIT_RATIO) -> tuple[Problem, int]:
+    """Collapse edges shorter than ``ratio·target`` where the rules allow (shortest first, repeatedly)."""
+    m = _Mesh(problem)
+    total = 0
+    for _ in range(12):
+        candidates = []
+        seen = set()
+        for corners in m.F:
+            if corners is None:
+                continue
+            for k in range(3):
+                a, b = corners[k], corners[(k + 1) % 3]
+                key = (min(a, b), max(a, b))
+                if key in seen:
+                    continue
+                seen.add(key)
+                length = m.length(a, b)
+                if length < ratio * target:
+                    candidates.append((length, key))
+        if not candidates:
+            break
+        candidates.sort()
+        done = 0
+        for _length, (a, b) in candidates:
+            if not m.vf[a] or not m.vf[b] or not m.edge_faces(a, b):
+                continue  # an endpoint went away earlier in this pass
+            if m.length(a, b) >= ratio * target:
+                continue
+            if _try_collapse(m, a, b, target, max_ratio * target):
+                done += 1
+        total += done
+        if done == 0:
+            break
+    return m.problem(problem), total
+
+
+def check_invariants(problem: Problem, tolerance: float = 1e-12) -> None:
+    """Raise AssertionError unless circle vertices lie on their circles (to ``tolerance`` relative), every
+    edge has at most two faces and those traverse it in opposite directions (consistent orientation), no
+    face is repeated or degenerate, and the per-vertex arrays match the vertices."""
+    n = len(problem.vertices)
+    for name in ("fixed", "vertex_circle", "vertex_angle", "vertex_plane"):
+        assert len(getattr(problem, name)) == n, name
+    assert len(problem.face_labels) == len(problem.faces)
+    F = problem.faces
+    assert np.all((F >= 0) & (F < n))
+    assert np.all((F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])), "degenerate face"
+    assert len(np.unique(np.sort(F, axis=1), axis=0)) == len(F), "repeated face"
+    scale = max(1.0, float(np.abs(problem.vertices).max()))
+    on = np.flatnonzero(problem.vertex_circle >= 0)
+    for i in on:
+        target = problem.circles[problem.vertex_circle[i]].point(problem.vertex_angle[i])
+        assert np.linalg.norm(target - problem.vertices[i]) <= tolerance * scale, f"vertex {i} off its circle"
+        assert problem.fixed[i], f"circle vertex {i} not fixed"
+    for index, plane in enumerate(problem.planes):
+        ids = problem.vertex_plane == index
+        normal = np.asarray(plane.normal, float)
+        off = np.abs((problem.vertices[ids] - np.asarray(plane.point)) @ normal)
+        assert np.all(off <= 1e-9 * scale), "sliding vertex off its plane"
+    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    assert len(np.unique(directed, axis=0)) == len(directed), "an edge is traversed twice in one direction"
+    _, _, count = edge_faces(F)
+    assert count.max() <= 2, "non-manifold edge"
+
+
+def mesh_quality(problem: Problem, V: np.ndarray | None = None) -> dict:
+    """Smallest angle (deg) over free faces and the spread of free edge lengths (longest / shortest)."""
+    V = problem.vertices if V is None else V
+    F = problem.faces[problem.tension > 0]
+    if len(F) == 0:
+        return {"min_angle": 90.0, "edge_spread": 1.0, "edge_min": 0.0, "edge_max": 0.0}
+    angle, _ = geo.triangle_quality(V, F)
+    E = geo.edges_unique(F)
+    lengths = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    return {"min_angle": angle, "edge_spread": float(lengths.max() / max(lengths.min(), 1e-300)),
+            "edge_min": float(lengths.min()), "edge_max": float(lengths.max())}
+
+
+def remesh(problem: Problem, target: float, *, iterations: int = 3, smoothing_passes: int = 5) -> Problem:
+    """Split long edges, collapse short ones, equiangulate and smooth tangentially, ``iterations`` times.
+
+    The returned problem has the same circles, planes, volume target and labels; the vertex positions
+    of pinned and fixed vertices are unchanged, so the fixed facets and the pinning circles are exact."""
+    from solver.newton import tangential_smoothing
+
+    for _ in range(iterations):
+        problem, _ = split_long_edges(problem, target)
+        problem, _ = collapse_short_edges(problem, target)
+        F, _ = equiangulate(problem.vertices, problem.faces, problem.face_labels, problem.tension)
+        problem = replace(problem, faces=F)
+        V = problem.vertices
+        for _ in range(smoothing_passes):
+            V = tangential_smoothing(problem, V)
+        problem = problem.with_vertices(V)
+    return problem
+
+
+# --- remeshing inside a solve --------------------------------------------------------------------------
+
+REMESH_ANGLE_DEG = 15.0
+"""A level is remeshed when the smallest angle of its free faces drops below this (or below 0.7 × what the
+last remesh achieved, when the rings' fixed vertices keep it lower)."""
+REMESH_SPREAD = 2.5
+"""... or when a free edge grows beyond this many target lengths or shrinks below 1 / this."""
+MAX_REMESHES = 12
+"""Remeshes per level; a level that still degenerates after them is reported as not converged."""
+
+
+def free_edge_length(problem: Problem, V: np.ndarray | None = None) -> float:
+    """Mean length of the edges of the free (tension > 0) faces."""
+    V = problem.vertices if V is None else V
+    F = problem.faces[problem.tension > 0]
+    E = geo.edges_unique(F if len(F) else problem.faces)
+    return float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean())
+
+
+def _quality_check(problem: Problem, target: float, angle_floor: float, spread: float):
+    """``remesh_check`` for :func:`solver.newton.solve_level` (connectivity may change by flips: use F)."""
+    free_labels = np.unique(problem.face_labels[problem.tension > 0])
+
+    def check(V: np.ndarray, F: np.ndarray) -> bool:
+        free = F[np.isin(problem.face_labels, free_labels)] if len(F) == len(problem.face_labels) else F
+        angle, _ = geo.triangle_quality(V, free)
+        if not np.isfinite(angle) or angle < angle_floor:
+            return True
+        E = geo.edges_unique(free)
+        lengths = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+        return bool(lengths.max() > spread * target or lengths.min() < target / spread)
+
+    return check
+
+
+def solve_level_adaptive(problem: Problem, *, target: float | None = None, max_remeshes: int = MAX_REMESHES,
+                         angle_deg: float = REMESH_ANGLE_DEG, spread: float = REMESH_SPREAD, **kwargs):
+    """:func:`solver.newton.solve_level` with remeshing to ``target`` (default: the starting mean free edge)
+    whenever the mesh degenerates or gets stretched, then the level continues on the new mesh.
+
+    Returns ``(problem, level)``: the (possibly remeshed) problem at the level's final vertices, and a
+    LevelResult whose iterations, history and seconds cover every attempt. A surface that really pinches
+    off keeps degenerating; after ``max_remeshes`` remeshes the level is reported as not converged with
+    the last reason."""
+    from solver.newton import REMESH_REASON, LevelResult, solve_level
+
+    target = target or free_edge_length(problem)
+    history: list[dict] = []
+    iterations, seconds, remeshes = 0, 0.0, 0
+    angle_floor, edge_spread = angle_deg, spread
+    min_angle_deg = kwargs.pop("min_angle_deg", 0.5)
+    callback = kwargs.pop("callback", None)
+    while True:
+        check = None if remeshes >= max_remeshes else _quality_check(problem, target, angle_floor, edge_spread)
+
+        def report(record, offset=iterations):
+            record = {**record, "iteration": record["iteration"] + offset, "remeshes": remeshes}
+            history.append(record)
+            if callback is not None:
+                callback(record)
+
+        level = solve_level(problem, callback=report, remesh_check=check, min_angle_deg=min_angle_deg, **kwargs)
+        iterations += level.iterations
+        seconds += level.seconds
+        problem = replace(problem, vertices=level.vertices, faces=level.faces)
+        degenerated = level.reason.startswith("mesh degenerated")
+        if level.converged or not (level.reason == REMESH_REASON or degenerated) or remeshes >= max_remeshes:
+            reason = level.reason
+            if level.reason == REMESH_REASON:
+                reason = "mesh still degenerating after remeshing"
+            if remeshes and not level.converged:
+                reason = f"{reason} (after {remeshes} remeshes)"
+            return problem, LevelResult(vertices=level.vertices, faces=level.faces, multiplier=level.multiplier,
+                                        iterations=iterations, converged=level.converged, reason=reason,
+                                        history=tuple(history), seconds=seconds)
+        started = time.perf_counter()
+        problem = remesh(problem, target)
+        remeshes += 1
+        seconds += time.perf_counter() - started
+        quality = mesh_quality(problem)
+        # what the remesh could not improve (triangles on fixed rings) must not trigger it again at once
+        angle_floor = min(angle_deg, 0.7 * quality["min_angle"])
+        edge_spread = max(spread, 1.2 * quality["edge_max"] / target, 1.2 * target / max(quality["edge_min"], 1e-300))
