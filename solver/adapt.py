@@ -396,8 +396,15 @@ def free_edge_length(problem: Problem, V: np.ndarray | None = None) -> float:
 
 
 def _quality_check(problem: Problem, target: float, angle_floor: float, spread: float):
-    """``remesh_check`` for :func:`solver.newton.solve_level` (connectivity may change by flips: use F)."""
+    """``remesh_check`` for :func:`solver.newton.solve_level` (connectivity may change by flips: use F).
+
+    Triggers when the smallest free angle drops below ``angle_floor``, or a free edge leaves
+    ``[lo, hi]`` with ``lo = min(target / spread, ½ shortest starting edge)`` and ``hi = max(spread · target,
+    1.5 × longest starting edge)``: what the start already had (short edges along fine rings) does not count."""
     free_labels = np.unique(problem.face_labels[problem.tension > 0])
+    start = mesh_quality(problem)
+    low = min(target / spread, 0.5 * start["edge_min"])
+    high = max(spread * target, 1.5 * start["edge_max"])
 
     def check(V: np.ndarray, F: np.ndarray) -> bool:
         free = F[np.isin(problem.face_labels, free_labels)] if len(F) == len(problem.face_labels) else F
@@ -406,7 +413,7 @@ def _quality_check(problem: Problem, target: float, angle_floor: float, spread: 
             return True
         E = geo.edges_unique(free)
         lengths = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
-        return bool(lengths.max() > spread * target or lengths.min() < target / spread)
+        return bool(lengths.max() > high or lengths.min() < low)
 
     return check
 

@@ -17,6 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from solver import geometry as geo
+from solver.adapt import solve_level_adaptive
 from solver.newton import solve_level, stability, vertex_mean_curvature
 from solver.problem import Problem
 from solver.refine import refine
@@ -125,10 +126,11 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
             if progress is not None:
                 progress("iteration", {"level": level, "levels": levels, **record})
 
-        level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
-                                   should_stop=should_stop, min_angle_deg=min_angle_deg,
-                                   flips=level == 0)  # a refined level keeps its parent's connectivity
-        current = replace(current, vertices=level_result.vertices, faces=level_result.faces)
+        # solver.adapt remeshes a level whose mesh degenerates or stretches, then continues it; a refined
+        # level keeps its parent's connectivity (no flips) unless it has to be remeshed
+        current, level_result = solve_level_adaptive(current, max_iterations=settings.max_iterations,
+                                                     callback=report, should_stop=should_stop,
+                                                     min_angle_deg=min_angle_deg, flips=level == 0)
         iterations += level_result.iterations
         area_now = geo.area(current.vertices, current.faces, current.tension)
         areas.append(area_now)

@@ -1,0 +1,98 @@
+"""Brick variants beyond the reference: smaller rings, two rings on a face, bare faces, the sheet model.
+
+Coarse meshes (``edge_length_mm = 8``: the size/10 level only) keep each solve well under a minute. The
+numbers in the comments were measured on the 2-core CI machine (branch ``robust``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from bricks import BrickSpec, Ring
+from liquifab.solving import brick_problem, solve_brick
+from solver import SolverSettings, evolver
+from solver import geometry as geo
+from solver.adapt import check_invariants, solve_level_adaptive
+from solver.newton import solve_level
+
+FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
+COARSE = SolverSettings(edge_length_mm=8.0, tolerance=1e-2)
+
+pytestmark = pytest.mark.slow
+
+
+def six(r_in: float, r_out: float) -> BrickSpec:
+    return BrickSpec(size=80.0, volume=60000.0, rings=[Ring(face=f, r_in=r_in, r_out=r_out) for f in FACES])
+
+
+def two_on_x() -> BrickSpec:
+    rings = [Ring(face="+x", center=(18.0, 0.0), r_in=10.0, r_out=14.0),
+             Ring(face="+x", center=(-18.0, 0.0), r_in=10.0, r_out=14.0)]
+    return BrickSpec(size=80.0, volume=60000.0, rings=rings + [Ring(face=f, r_in=20.0, r_out=25.0) for f in FACES[1:]])
+
+
+def five_faces() -> BrickSpec:
+    return BrickSpec(size=80.0, volume=60000.0, rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in FACES[:5]])
+
+
+def sheet_five() -> BrickSpec:
+    return BrickSpec(size=80.0, model="sheet", rings=[Ring(face=f, r=22.5) for f in FACES[:5]])
+
+
+def test_small_rings_used_to_degenerate_and_now_solve():
+    """r_in = 17 on all six faces: the plain level's mesh degenerates (smallest angle < 0.5°) on the way
+    from the box; with remeshing it converges (area ≈ 29988 mm², H ≈ −0.00517 /mm at the coarse level)."""
+    problem = replace(brick_problem(six(17.0, 22.0)), volume=60000.0)
+    plain = solve_level(problem)
+    assert not plain.converged and "degenerated" in plain.reason
+    remeshed, level = solve_level_adaptive(problem)
+    assert level.converged, level.reason
+    check_invariants(remeshed, 1e-12)
+    assert geo.volume(remeshed.vertices, remeshed.faces) == pytest.approx(60000.0, rel=1e-9)
+    assert geo.area(remeshed.vertices, remeshed.faces, remeshed.tension) == pytest.approx(29988.0, rel=2e-3)
+    assert 0.5 * level.multiplier == pytest.approx(-0.00517, rel=0.03)
+
+
+def test_two_rings_on_one_face():
+    result = solve_brick(two_on_x(), COARSE)
+    assert result.converged, result.reason
+    assert result.thickness_min > 0
+    assert result.volume == pytest.approx(60000.0, rel=1e-9)
+
+
+def test_bare_face():
+    result = solve_brick(five_faces(), COARSE)
+    assert result.converged, result.reason
+    assert result.thickness_min > 0
+
+
+def test_sheet_model_on_five_faces():
+    result = solve_brick(sheet_five(), COARSE)
+    assert result.converged, result.reason
+    assert result.mean_curvature == 0.0
+
+
+def test_genuine_pinch_off_still_reported():
+    """r_in = 15, r_out = 20 at 60 ml: continuation in the ring radius from the reference (20/25) follows the
+    family down to r_in = 15.25 (the tunnels' necks narrowing below the ring radius, 14.4 mm) and loses it
+    before 15.0 — a fold, not a mesh artefact. The solve must say so rather than return a surface."""
+    result = solve_brick(six(15.0, 20.0), COARSE)
+    assert not result.converged
+    assert "pinches off" in result.reason
+
+
+@pytest.mark.evolver
+@pytest.mark.skipif(not evolver.available(), reason="Surface Evolver ('evolver') not on PATH")
+def test_small_rings_against_evolver():
+    """Surface Evolver on the same problem and mesh (our remeshed, converged coarse level as its start):
+    measured area 29970.97 against ours 29987.75 (5.6e-4), H −0.0051330 against −0.0051720 (0.75 %); Evolver's
+    own energy tolerance is not met on one level, so the H tolerance is loose."""
+    problem = replace(brick_problem(six(17.0, 22.0)), volume=60000.0)
+    remeshed, level = solve_level_adaptive(problem)
+    assert level.converged, level.reason
+    ours = geo.area(remeshed.vertices, remeshed.faces, remeshed.tension)
+    theirs = evolver.run_evolver(remeshed, refine_levels=0, timeout_s=300)
+    assert theirs.area == pytest.approx(ours, rel=1e-3)
+    assert theirs.mean_curvature == pytest.approx(0.5 * level.multiplier, rel=0.02)
