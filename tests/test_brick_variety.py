@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from bricks import BrickSpec, Ring
@@ -16,6 +17,7 @@ from solver import SolverSettings, evolver
 from solver import geometry as geo
 from solver.adapt import check_invariants, solve_level_adaptive
 from solver.newton import solve_level
+from solver.solve import wall_thickness
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 COARSE = SolverSettings(edge_length_mm=8.0, tolerance=1e-2)
@@ -41,18 +43,20 @@ def sheet_five() -> BrickSpec:
     return BrickSpec(size=80.0, model="sheet", rings=[Ring(face=f, r=22.5) for f in FACES[:5]])
 
 
-def test_small_rings_used_to_degenerate_and_now_solve():
-    """r_in = 17 on all six faces: the plain level's mesh degenerates (smallest angle < 0.5°) on the way
-    from the box; with remeshing it converges (area ≈ 29988 mm², H ≈ −0.00517 /mm at the coarse level)."""
-    problem = replace(brick_problem(six(17.0, 22.0)), volume=60000.0)
+def test_small_rings_used_to_cross_and_now_solve():
+    """r_in = 16 on all six faces: without remeshing the coarse level ends with the inner and outer surfaces
+    crossed (measured minimum wall −1.8 mm, which the brick solve misreported as "below the closing
+    volume"); with remeshing it converges with a positive wall (area 29848.8 mm², H −0.0055656 /mm)."""
+    problem = replace(brick_problem(six(16.0, 21.0)), volume=60000.0)
     plain = solve_level(problem)
-    assert not plain.converged and "degenerated" in plain.reason
+    assert np.nanmin(wall_thickness(problem, plain.vertices)) < 0
     remeshed, level = solve_level_adaptive(problem)
     assert level.converged, level.reason
     check_invariants(remeshed, 1e-12)
+    assert np.nanmin(wall_thickness(remeshed, remeshed.vertices)) > 0
     assert geo.volume(remeshed.vertices, remeshed.faces) == pytest.approx(60000.0, rel=1e-9)
-    assert geo.area(remeshed.vertices, remeshed.faces, remeshed.tension) == pytest.approx(29988.0, rel=2e-3)
-    assert 0.5 * level.multiplier == pytest.approx(-0.00517, rel=0.03)
+    assert geo.area(remeshed.vertices, remeshed.faces, remeshed.tension) == pytest.approx(29848.8, rel=1e-3)
+    assert 0.5 * level.multiplier == pytest.approx(-0.0055656, rel=0.02)
 
 
 def test_two_rings_on_one_face():
@@ -87,9 +91,9 @@ def test_genuine_pinch_off_still_reported():
 @pytest.mark.skipif(not evolver.available(), reason="Surface Evolver ('evolver') not on PATH")
 def test_small_rings_against_evolver():
     """Surface Evolver on the same problem and mesh (our remeshed, converged coarse level as its start):
-    measured area 29970.97 against ours 29987.75 (5.6e-4), H −0.0051330 against −0.0051720 (0.75 %); Evolver's
-    own energy tolerance is not met on one level, so the H tolerance is loose."""
-    problem = replace(brick_problem(six(17.0, 22.0)), volume=60000.0)
+    measured area 29822.31 against ours 29848.77 (8.9e-4), H −0.0054968 against −0.0055656 (1.2 %); Evolver's
+    own energy tolerance (1e-10) is not met on this level, so the H tolerance is loose."""
+    problem = replace(brick_problem(six(16.0, 21.0)), volume=60000.0)
     remeshed, level = solve_level_adaptive(problem)
     assert level.converged, level.reason
     ours = geo.area(remeshed.vertices, remeshed.faces, remeshed.tension)
