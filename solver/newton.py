@@ -153,6 +153,8 @@ def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.n
 SMOOTHING_ITERATIONS = 30
 """Iterations per level that may average and flip the mesh; after them it is frozen tangentially so that
 Newton's method converges quadratically (averaging converges only linearly)."""
+REMESH_REASON = "remesh requested (mesh quality)"
+"""The reason of a level that ``remesh_check`` stopped."""
 VOLUME_STEP = 0.1
 """Largest relative volume change per iteration while a level walks to its target volume."""
 
@@ -169,7 +171,8 @@ def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_
 
 def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance: float = 1e-6,
                 smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, flips: bool = True,
-                smoothing_iterations: int | None = None, callback=None, should_stop=None) -> LevelResult:
+                smoothing_iterations: int | None = None, callback=None, should_stop=None,
+                remesh_check=None) -> LevelResult:
     """Iterate to equilibrium of ``problem`` from its current vertices.
 
     Each iteration: vertex averaging in the tangent planes (mesh quality), exact volume restoration, and
@@ -179,6 +182,8 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
     iteration; ``should_stop()`` returning True raises :class:`Interrupted`. ``smoothing_iterations``
     (default :data:`SMOOTHING_ITERATIONS`) bounds the iterations that average the mesh first; averaging
     resumes when a triangle angle falls below 10° (at most :data:`SMOOTHING_ITERATIONS` per level).
+    ``remesh_check(V, F)`` returning True after an accepted step ends the level early with
+    :data:`REMESH_REASON` (the caller remeshes and continues; see :func:`solver.adapt.solve_level_adaptive`).
     """
     start = time.perf_counter()
     F = problem.faces
@@ -305,6 +310,9 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
         angle = angle_before = trial_angle  # the accepted trial is the new V
         if angle < 10.0 and smoothing_budget > 0:
             smoothing, smoothing_left = True, smoothing_budget
+        if remesh_check is not None and remesh_check(V, F):  # solver.adapt remeshes and continues the level
+            reason = REMESH_REASON
+            break
         if not np.isfinite(angle) or angle < min_angle_deg:
             reason = (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "
                       "surface spans these boundaries at this volume")

@@ -17,6 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from solver import geometry as geo
+from solver.adapt import solve_level_adaptive
 from solver.newton import SMOOTHING_ITERATIONS, solve_level, stability, vertex_mean_curvature
 from solver.problem import Problem
 from solver.refine import refine
@@ -132,18 +133,21 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
             if progress is not None:
                 progress("iteration", {"level": level, "levels": levels, **record})
 
-        level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
-                                   should_stop=should_stop, min_angle_deg=min_angle_deg,
-                                   flips=level == 0,  # a refined level keeps its parent's connectivity
-                                   smoothing_iterations=None if level == 0 else REFINED_SMOOTHING_ITERATIONS)
+        # solver.adapt remeshes a level whose mesh degenerates or stretches, then continues it; a refined
+        # level keeps its parent's connectivity (no flips) unless it has to be remeshed
+        start = current
+        current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
+                                                     should_stop=should_stop, min_angle_deg=min_angle_deg,
+                                                     flips=level == 0, smoothing_iterations=None if level == 0
+                                                     else REFINED_SMOOTHING_ITERATIONS)
         seconds = level_result.seconds
         if not level_result.converged and level and REFINED_SMOOTHING_ITERATIONS < SMOOTHING_ITERATIONS:
             # the fast path (no averaging) failed: the same level again from its refined start, averaged
             iterations += level_result.iterations
-            level_result = solve_level(current, max_iterations=settings.max_iterations, callback=report,
-                                       should_stop=should_stop, min_angle_deg=min_angle_deg, flips=False)
+            current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations,
+                                                         callback=report, should_stop=should_stop,
+                                                         min_angle_deg=min_angle_deg, flips=False)
             seconds += level_result.seconds
-        current = replace(current, vertices=level_result.vertices, faces=level_result.faces)
         iterations += level_result.iterations
         area_now = geo.area(current.vertices, current.faces, current.tension)
         areas.append(area_now)

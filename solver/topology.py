@@ -9,8 +9,11 @@ def edge_faces(F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unique edges ``E (e, 2)`` (sorted pairs), the edge of each face corner ``FE (m, 3)`` (edge opposite
     corner k is ``FE[:, k]``), and the number of faces on each edge ``count (e,)``."""
     half = np.concatenate([F[:, [1, 2]], F[:, [2, 0]], F[:, [0, 1]]])
-    key = np.sort(half, axis=1)
-    E, inverse, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    pairs = np.sort(half, axis=1).astype(np.int64)
+    n = int(pairs.max()) + 1 if len(pairs) else 1
+    # one int64 per pair: a 1-D unique is many times faster than unique(axis=0), same (lexicographic) order
+    key, inverse, count = np.unique(pairs[:, 0] * n + pairs[:, 1], return_inverse=True, return_counts=True)
+    E = np.stack([key // n, key % n], axis=1)
     FE = inverse.reshape(3, len(F)).T
     return E, FE, count
 
