@@ -30,6 +30,17 @@ class SolveError(ValueError):
 COARSE_EDGE_FRACTION = 0.1
 """A brick solve starts on a mesh with edges of size/10: coarse enough to evolve far from the box-shaped
 start without tangling, then refines level by level."""
+RING_EDGE_FACTOR = 1.6
+"""... and no coarser than 1.6 × the thinnest shell ring (``r_out - r_in``): the free surfaces turn sharply
+next to a thin ring, and a coarse mesh there settles on a wrong shape that falls apart when refined
+(measured: a 3 mm ring on an 80 mm brick failed at 2 mm edges from 8 mm, converges from 4.8 mm). The
+reference ring (5 mm) keeps size/10."""
+
+
+def coarse_edge(spec: BrickSpec) -> float:
+    """Edge length of a brick's first (coarsest) mesh, mm."""
+    thickness = [ring.thickness for ring in spec.rings if spec.model == "shell" and ring.thickness > 0]
+    return min([COARSE_EDGE_FRACTION * spec.size] + [RING_EDGE_FACTOR * t for t in thickness])
 
 
 SEARCH_START_FRACTION = 0.12
@@ -37,9 +48,10 @@ SEARCH_START_FRACTION = 0.12
 
 
 def brick_levels(spec: BrickSpec, settings: SolverSettings) -> int:
-    """Levels from the coarse start (size/10) to the finest edge (``edge_length_mm``, default size/40)."""
+    """Levels from the coarse start (:func:`coarse_edge`) to the finest edge (``edge_length_mm``, default
+    size/40)."""
     finest = settings.edge_length_mm or spec.size / 40.0
-    coarse = COARSE_EDGE_FRACTION * spec.size
+    coarse = coarse_edge(spec)
     return max(1, 1 + math.ceil(math.log2(coarse / finest) - 1e-9)) if finest < coarse else 1
 
 
@@ -52,7 +64,7 @@ def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volum
             rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r_in, ring.r_out))
         else:
             rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r))
-    return shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=COARSE_EDGE_FRACTION * spec.size)
+    return shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=coarse_edge(spec))
 
 
 def _ring_margin(spec: BrickSpec) -> float:
