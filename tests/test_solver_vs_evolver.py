@@ -53,6 +53,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -188,3 +189,44 @@ def test_schedule_script_options():
     normal = evolver._script(**kw, hessian_normal=True, cycles=2, pressure_tolerance=1e-8)
     assert "hessian_normal on" in normal and "g 2;" not in normal and "lqf_cycle <= 2 " in normal
     assert "lqf_ptol := 1e-08" in normal
+
+
+# ---- the asymmetric example (a different ring on every face, two off-centre, a 3 mm ring on +z) ----------
+ASYMMETRIC_AREA_RTOL = 2e-4
+ASYMMETRIC_H_RTOL = 1e-3
+"""Measured (both from the same 4.8 mm coarse start, levels 0..2 extrapolated): areas 29597.161 (ours) and
+29597.138 mm² (Evolver), 8e-7 apart; H −0.0047111 /mm for both (1e-6). Evolver ≈ 90 s, ours ≈ 20 s. The
+tolerances are the issue's default accuracy, not the measured agreement."""
+
+
+@pytest.fixture(scope="module")
+def asymmetric_both():
+    from liquifab.project import load_project
+
+    spec = load_project(Path(__file__).resolve().parent.parent / "examples" / "asymmetric-brick.toml").bricks[0].spec
+    problem = replace(brick_problem(spec, SolverSettings()), volume=float(spec.volume))
+    box: dict = {}
+
+    def run():
+        try:
+            box["evolver"] = evolver.run_evolver(problem, refine_levels=LEVEL, timeout_s=900, **EVOLVER_SCHEDULE)
+        except Exception as error:  # re-raised in the test thread
+            box["error"] = error
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    ours = solve(problem, SolverSettings(), levels=LEVEL + 1)
+    thread.join()
+    if "error" in box:
+        raise box["error"]
+    return ours, box["evolver"]
+
+
+def test_asymmetric_area_and_H_agree(asymmetric_both):
+    ours, ev = asymmetric_both
+    assert ours.converged, ours.reason
+    assert ev.converged, ev.reason
+    ev_area, _ = _extrapolate([lv["area"] for lv in ev.levels])
+    ev_dp, _ = _extrapolate([lv["pressure"] for lv in ev.levels])
+    assert rel(ours.area, ev_area) <= ASYMMETRIC_AREA_RTOL, (ours.area, ev_area)
+    assert rel(ours.mean_curvature, ev_dp / 2) <= ASYMMETRIC_H_RTOL, (ours.mean_curvature, ev_dp / 2)
