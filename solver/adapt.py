@@ -82,6 +82,20 @@ class _Mesh:
     def is_free_face(self, f: int) -> bool:
         return self.free_label[self.label[f]]
 
+    def edge_lengths(self) -> list[tuple[float, tuple[int, int]]]:
+        """Every edge of the live faces once: (length, (low vertex, high vertex))."""
+        out, seen = [], set()
+        for corners in self.F:
+            if corners is None:
+                continue
+            for k in range(3):
+                a, b = corners[k], corners[(k + 1) % 3]
+                key = (min(a, b), max(a, b))
+                if key not in seen:
+                    seen.add(key)
+                    out.append((self.length(a, b), key))
+        return out
+
     def length(self, a: int, b: int) -> float:
         return float(np.linalg.norm(self.V[a] - self.V[b]))
 
@@ -172,20 +186,7 @@ def split_long_edges(problem: Problem, target: float, ratio: float = SPLIT_RATIO
     m = _Mesh(problem)
     total = 0
     for _ in range(12):
-        candidates = []
-        seen = set()
-        for f, corners in enumerate(m.F):
-            if corners is None:
-                continue
-            for k in range(3):
-                a, b = corners[k], corners[(k + 1) % 3]
-                key = (min(a, b), max(a, b))
-                if key in seen:
-                    continue
-                seen.add(key)
-                length = m.length(a, b)
-                if length > ratio * target:
-                    candidates.append((length, key))
+        candidates = [(length, key) for length, key in m.edge_lengths() if length > ratio * target]
         if not candidates:
             break
         candidates.sort(reverse=True)
@@ -284,20 +285,7 @@ def collapse_short_edges(problem: Problem, target: float, ratio: float = COLLAPS
     m = _Mesh(problem)
     total = 0
     for _ in range(12):
-        candidates = []
-        seen = set()
-        for corners in m.F:
-            if corners is None:
-                continue
-            for k in range(3):
-                a, b = corners[k], corners[(k + 1) % 3]
-                key = (min(a, b), max(a, b))
-                if key in seen:
-                    continue
-                seen.add(key)
-                length = m.length(a, b)
-                if length < ratio * target:
-                    candidates.append((length, key))
+        candidates = [(length, key) for length, key in m.edge_lengths() if length < ratio * target]
         if not candidates:
             break
         candidates.sort()

@@ -94,9 +94,8 @@ def reference_problem():
     return replace(brick_problem(spec, SolverSettings()), volume=60000.0)
 
 
-@pytest.fixture(scope="module")
-def both():
-    problem = reference_problem()
+def solve_both(problem):
+    """Ours (levels 0..LEVEL) and Evolver's on ``problem``, concurrently (Evolver is a subprocess)."""
     box: dict = {}
 
     def run():
@@ -112,6 +111,12 @@ def both():
     if "error" in box:
         raise box["error"]
     return ours, box["evolver"]
+
+
+@pytest.fixture(scope="module")
+def both():
+    problem = reference_problem()
+    return solve_both(problem)
 
 
 def rel(a: float, b: float) -> float:
@@ -205,21 +210,7 @@ def asymmetric_both():
 
     spec = load_project(Path(__file__).resolve().parent.parent / "examples" / "asymmetric-brick.toml").bricks[0].spec
     problem = replace(brick_problem(spec, SolverSettings()), volume=float(spec.volume))
-    box: dict = {}
-
-    def run():
-        try:
-            box["evolver"] = evolver.run_evolver(problem, refine_levels=LEVEL, timeout_s=900, **EVOLVER_SCHEDULE)
-        except Exception as error:  # re-raised in the test thread
-            box["error"] = error
-
-    thread = threading.Thread(target=run)
-    thread.start()
-    ours = solve(problem, SolverSettings(), levels=LEVEL + 1)
-    thread.join()
-    if "error" in box:
-        raise box["error"]
-    return ours, box["evolver"]
+    return solve_both(problem)
 
 
 def test_asymmetric_area_and_H_agree(asymmetric_both):
