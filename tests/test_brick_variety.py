@@ -1,7 +1,8 @@
 """Brick variants beyond the reference: smaller rings, two rings on a face, bare faces, the sheet model.
 
-Coarse meshes (``edge_length_mm = 8``: the size/10 level only) keep each solve well under a minute. The
-numbers in the comments were measured on the 2-core CI machine (branch ``robust``).
+The behaviour tests use coarse meshes (``edge_length_mm = 8``: the first level only); the last test solves
+three variants with default settings (three levels) and checks them against Surface Evolver on the same
+problem. The numbers in the comments were measured on the 2-core CI machine.
 """
 
 from __future__ import annotations
@@ -100,3 +101,59 @@ def test_small_rings_against_evolver():
     theirs = evolver.run_evolver(remeshed, refine_levels=0, timeout_s=300)
     assert theirs.area == pytest.approx(ours, rel=1e-3)
     assert theirs.mean_curvature == pytest.approx(0.5 * level.multiplier, rel=0.02)
+
+
+# ---- default settings (three levels), against Surface Evolver on the same problem --------------------------
+VARIETY_AREA_RTOL = 2e-4
+VARIETY_H_RTOL = 1e-3
+"""The issue's default accuracy; what was measured is in each case's docstring."""
+EVOLVER_SCHEDULE = dict(coarse_iterations=1000, tiny_edge=0.8, hessian_normal=True, cycles=2, pressure_tolerance=1e-8)
+
+
+def _default_against_evolver(spec: BrickSpec):
+    import threading
+
+    from liquifab.solving import brick_levels
+    from solver.solve import _extrapolate, solve
+
+    settings = SolverSettings()
+    levels = brick_levels(spec, settings)
+    volume = None if spec.volume is None else float(spec.volume)
+    problem = replace(brick_problem(spec, settings), volume=volume)
+    box: dict = {}
+
+    def run():
+        try:
+            box["evolver"] = evolver.run_evolver(problem, refine_levels=levels - 1, timeout_s=900, **EVOLVER_SCHEDULE)
+        except Exception as error:  # re-raised in the test thread
+            box["error"] = error
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    ours = solve(problem, settings, levels=levels)
+    thread.join()
+    if "error" in box:
+        raise box["error"]
+    ev = box["evolver"]
+    assert ours.converged, ours.reason
+    assert ev.converged, ev.reason
+    ev_area, _ = _extrapolate([lv["area"] for lv in ev.levels])
+    assert abs(ours.area - ev_area) / ev_area <= VARIETY_AREA_RTOL, (ours.area, ev_area)
+    if volume is not None:
+        ev_H = 0.5 * _extrapolate([lv["pressure"] for lv in ev.levels])[0]
+        assert abs(ours.mean_curvature - ev_H) / abs(ev_H) <= VARIETY_H_RTOL, (ours.mean_curvature, ev_H)
+    return ours, ev
+
+
+
+
+@pytest.mark.parametrize("make", [two_on_x, five_faces, sheet_five], ids=["two-rings-on-a-face", "bare-face", "sheet"])
+@pytest.mark.evolver
+@pytest.mark.skipif(not evolver.available(), reason="Surface Evolver ('evolver') not on PATH")
+def test_default_solve_agrees_with_evolver(make):
+    """Measured with default settings, ours against Evolver (extrapolated, levels 0..2 each): two rings 10/14
+    on +x (coarse 6.4 mm): 30446.70 / 30446.60 mm² (3e-6), H −0.0041057 both (7e-6); one bare face:
+    27999.08 / 27998.98 mm² (3e-6), H −0.0036235 / −0.0036231 (1e-4); the sheet on five faces (H = 0):
+    14106.83 / 14106.80 mm² (2e-6). Ours 18 / 7 / 2 s, Evolver 39 / 23 / 4 s."""
+    ours, _ = _default_against_evolver(make())
+    assert ours.thickness_min is None or ours.thickness_min > 0
