@@ -40,6 +40,11 @@ def five_faces() -> BrickSpec:
     return BrickSpec(size=80.0, volume=60000.0, rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in FACES[:5]])
 
 
+def four_faces_wide() -> BrickSpec:
+    """Rings on the four side faces only (±z bare), wide enough for the junction to exist (see below)."""
+    return BrickSpec(size=80.0, volume=60000.0, rings=[Ring(face=f, r_in=30.0, r_out=35.0) for f in FACES[:4]])
+
+
 def sheet_five() -> BrickSpec:
     return BrickSpec(size=80.0, model="sheet", rings=[Ring(face=f, r=22.5) for f in FACES[:5]])
 
@@ -147,13 +152,31 @@ def _default_against_evolver(spec: BrickSpec):
 
 
 
-@pytest.mark.parametrize("make", [two_on_x, five_faces, sheet_five], ids=["two-rings-on-a-face", "bare-face", "sheet"])
+@pytest.mark.parametrize("make", [two_on_x, five_faces, four_faces_wide, sheet_five],
+                         ids=["two-rings-on-a-face", "bare-face", "two-bare-faces", "sheet"])
 @pytest.mark.evolver
 @pytest.mark.skipif(not evolver.available(), reason="Surface Evolver ('evolver') not on PATH")
 def test_default_solve_agrees_with_evolver(make):
     """Measured with default settings, ours against Evolver (extrapolated, levels 0..2 each): two rings 10/14
     on +x (coarse 6.4 mm): 30446.70 / 30446.60 mm² (3e-6), H −0.0041057 both (7e-6); one bare face:
     27999.08 / 27998.98 mm² (3e-6), H −0.0036235 / −0.0036231 (1e-4); the sheet on five faces (H = 0):
-    14106.83 / 14106.80 mm² (2e-6). Ours 18 / 7 / 2 s, Evolver 39 / 23 / 4 s."""
+    14106.83 / 14106.80 mm² (2e-6). Ours 18 / 7 / 2 s, Evolver 39 / 23 / 4 s. Rings 30/35 on the four side
+    faces only: 29455.33 / 29455.26 mm² (2e-6), H −0.0016444 / −0.0016443 (2e-5)."""
     ours, _ = _default_against_evolver(make())
     assert ours.thickness_min is None or ours.thickness_min > 0
+
+
+def test_four_rings_in_a_plane_need_wide_rings():
+    """Rings on the four side faces only: the inner surface is a four-armed junction in one plane with nothing
+    holding it open across the bare ±z faces. Its zero-thickness analogue (the sheet model, H = 0) pinches off
+    at r = 22.5 mm and converges at r = 30 mm, as a catenoid does past and before its fold; the shell 20/25
+    pinches off at 60 ml (and at 100 ml), while 30/35 converges (see the Evolver test above)."""
+    def sheet(r):
+        spec = BrickSpec(size=80.0, model="sheet", rings=[Ring(face=f, r=r) for f in FACES[:4]])
+        return solve_brick(spec, COARSE)
+
+    assert "pinches off" in sheet(22.5).reason
+    assert sheet(30.0).converged
+    narrow = solve_brick(BrickSpec(size=80.0, volume=60000.0,
+                                   rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in FACES[:4]]), COARSE)
+    assert not narrow.converged and "pinches off" in narrow.reason
