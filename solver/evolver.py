@@ -18,7 +18,7 @@ Datafile mapping (``write_datafile``)
 * circle ``c`` → ``boundary c+1 parameters 1`` with ``x1/x2/x3`` = ``center + r (cos p1 e1 + sin p1 e2)``,
   the exact parametric circle in the circle's own frame;
 * vertex pinned on a circle → ``<vertex_angle> boundary c+1 fixed`` (Evolver computes its coordinates);
-* edge along a circle (as defined by :func:`solver.topology.circle_edges`) → ``boundary c+1 fixed``: refinement puts the
+* edge along a circle (as defined by :func:`solver.topology.edge_circles`) → ``boundary c+1 fixed``: refinement puts the
   new vertex *on* the circle (Evolver extrapolates the parameter from the chord midpoint, which handles
   the 2π wrap-around), and fixed, so pinned contact lines never become polygons;
 * plane ``k`` → ``constraint k+1`` with ``formula: n·x = n·p``; sliding vertices, and edges/facets whose
@@ -68,7 +68,7 @@ import numpy as np
 
 from solver.problem import Problem
 from solver.result import CLOSURE, INNER, OUTER, WETTED
-from solver.topology import edge_faces
+from solver.topology import edge_circles, edge_faces
 
 __all__ = ["EvolverNotFound", "EvolverFailed", "EvolverResult", "available", "write_datafile", "run_evolver",
            "evolver_executable"]
@@ -144,24 +144,6 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
-def _circle_edges(F: np.ndarray, labels: np.ndarray, vertex_circle: np.ndarray, E, FE, count):
-    """Circle of every edge (-1 if none), by the definition of :func:`solver.topology.circle_edges`: both
-    ends pinned on the same circle, and a boundary edge or one whose two faces carry different labels.
-
-    Computed here with unbuffered ``minimum.at`` / ``maximum.at`` because ``circle_edges`` (as of 50fe982)
-    misses edges whose two faces meet it in the same corner slot (its ``differs[idx] |= ...`` is buffered,
-    so a repeated index keeps only the last value) — e.g. every rim edge of one of a bridge's two fans.
-    """
-    lo = np.full(len(E), np.iinfo(np.int64).max)
-    hi = np.full(len(E), np.iinfo(np.int64).min)
-    for k in range(3):
-        np.minimum.at(lo, FE[:, k], labels)
-        np.maximum.at(hi, FE[:, k], labels)
-    c0, c1 = vertex_circle[E[:, 0]], vertex_circle[E[:, 1]]
-    along = (c0 >= 0) & (c0 == c1) & ((count == 1) | (lo != hi))
-    return np.where(along, c0, -1)
-
-
 def _sliding_facets(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     """Tension-0 facets that are caps on a sliding plane, and the plane of each (-1 for the others).
 
@@ -202,7 +184,7 @@ def _datafile_layout(problem: Problem):
     vfixed[vcircle >= 0] = True
 
     E, FE, count = edge_faces(F)
-    ecircle = _circle_edges(F, labels, vcircle, E, FE, count)
+    ecircle = edge_circles(E, FE, count, labels, vcircle)
     efixed = np.zeros(len(E), bool)
     for k in range(3):
         efixed[FE[fixed_facet, k]] = True
