@@ -350,7 +350,7 @@ def remesh(problem: Problem, target: float, *, iterations: int = 3, smoothing_pa
 
     The returned problem has the same circles, planes, volume target and labels; the vertex positions
     of pinned and fixed vertices are unchanged, so the fixed facets and the pinning circles are exact."""
-    from solver.newton import tangential_smoothing
+    from solver.newton import tangential_smoothing, vertex_adjacency
 
     for _ in range(iterations):
         problem, _ = split_long_edges(problem, target)
@@ -358,8 +358,9 @@ def remesh(problem: Problem, target: float, *, iterations: int = 3, smoothing_pa
         F, _ = equiangulate(problem.vertices, problem.faces, problem.face_labels, problem.tension)
         problem = replace(problem, faces=F)
         V = problem.vertices
+        adjacency = vertex_adjacency(problem.faces, len(V))
         for _ in range(smoothing_passes):
-            V = tangential_smoothing(problem, V)
+            V = tangential_smoothing(problem, V, adjacency=adjacency)
         problem = problem.with_vertices(V)
     return problem
 

@@ -211,12 +211,9 @@ def vertex_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 def edges_unique(F: np.ndarray) -> np.ndarray:
     """Unique undirected edges (sorted vertex pairs), (e, 2)."""
-    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1).astype(np.int64)
-    if len(e) == 0:
-        return e.reshape(0, 2)
-    n = int(e.max()) + 1
-    key = np.unique(e[:, 0] * n + e[:, 1])  # one int64 per pair: a 1-D unique is many times faster than axis=0
-    return np.stack([key // n, key % n], axis=1)
+    from solver.topology import unique_pairs
+
+    return unique_pairs(np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1))[0]
 
 
 def triangle_quality(V: np.ndarray, F: np.ndarray) -> tuple[float, float]:

@@ -331,10 +331,10 @@ def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None
     movable = np.flatnonzero(~problem.fixed & (problem.vertex_plane < 0))
     if len(movable) < 3:
         return None
-    gV = geo.volume_gradient(V, F)
-    normals = gV[movable] / np.maximum(np.linalg.norm(gV[movable], axis=1), 1e-300)[:, None]
     if len(movable) > 3000:
         return None
+    gV = geo.volume_gradient(V, F)
+    normals = gV[movable] / np.maximum(np.linalg.norm(gV[movable], axis=1), 1e-300)[:, None]
     directions = np.zeros_like(V)
     directions[movable] = normals
     lam = multiplier if problem.volume is not None else 0.0

@@ -25,7 +25,8 @@ def refine(problem: Problem) -> Problem:
     edge_tension = np.zeros(len(E))
     for k in range(3):
         np.maximum.at(edge_tension, FE[:, k], tension)
-    along_circle = edge_circles(E, FE, count, problem.face_labels, problem.vertex_circle)
+    differs = labels_differ(FE, problem.face_labels, len(E))
+    along_circle = edge_circles(E, FE, count, problem.face_labels, problem.vertex_circle, differs)
     mid = 0.5 * (V[E[:, 0]] + V[E[:, 1]])
     new_circle = np.full(len(E), -1)
     new_angle = np.zeros(len(E))
@@ -33,7 +34,6 @@ def refine(problem: Problem) -> Problem:
     new_fixed = edge_tension == 0
     plane_a, plane_b = problem.vertex_plane[E[:, 0]], problem.vertex_plane[E[:, 1]]
     boundaryish = count == 1
-    differs = labels_differ(FE, problem.face_labels, len(E))
     sliding = (plane_a >= 0) & (plane_a == plane_b) & (boundaryish | differs) & ~new_fixed
     new_plane[sliding] = plane_a[sliding]
     on_circle = np.flatnonzero(along_circle >= 0)

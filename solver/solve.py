@@ -29,7 +29,7 @@ Progress = Callable[[str, dict], None]
 EXTRA_LEVELS = 2
 """Levels a solve may add beyond ``levels`` when the area error estimate misses the tolerance."""
 REFINED_SMOOTHING_ITERATIONS = 0
-"""Averaging iterations on a refined level. None: a refined level is its parent's midpoint subdivision
+"""Averaging iterations on a refined level. 0: a refined level is its parent's midpoint subdivision
 moved along the normals only, so the levels form a nested family (clean O(h²) behaviour for Richardson
 extrapolation) and each costs a few Newton steps. Measured on the reference brick: 0 or 5 iterations give
 the same extrapolated area to 4e-6 and H to 6e-5 (0 is 2× faster); the parent was averaged already. A

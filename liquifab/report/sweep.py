@@ -116,11 +116,8 @@ def named_volumes(spec, settings) -> dict[str, float]:
 
     try:
         found = solving.named_volumes(spec, settings)
-    except ValueError:
-        try:
-            return {"closing volume": float(solving.named_volumes(spec, settings, uniform=False).closing)}
-        except ValueError:
-            return {}
+    except ValueError:  # no closing volume (the uniform search itself does not raise)
+        return {}
     return {"closing volume": float(found.closing), "uniform volume": float(found.uniform)}
 
 
