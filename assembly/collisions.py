@@ -1,10 +1,25 @@
-"""Per-step collision check: the step's fixator must not overlap the bricks already cured.
+"""Per-step checks of the placed fixator against the bricks already cured: overlap, and the way out.
 
-The fixator variant of a step (holding only the step's free-face rings) comes from an injected
-``fixator_builder(placement, solution, held_faces) -> list of trimesh meshes`` in the brick's own frame
-(the cube centred on the origin). Cured bricks are their liquid bodies translated to ``position · L``. The
-overlap volume is the volume of the manifold3d intersection. Without a builder nothing is claimed: the
-report says the check was not run.
+For every step of a :class:`~assembly.planner.Plan`, each part of the step's fixator variant (meshes in the
+variant's frame, see :attr:`Step.to_variant`) is
+
+* intersected with the liquid body of every cured brick it can reach (the full solution mesh, manifold3d
+  booleans): the **overlap** must stay below ``tolerance_mm3``;
+* swept along the outward normal of the face it sits on — the way it leaves after curing — and the swept
+  volume is intersected with the cured bodies ahead of it: the **removal** overlap must stay below it too.
+  The sweep is the part's shadow on the plane normal to that direction, extruded from the part's rearmost
+  point forwards (a superset of the true swept volume, so a pass is conservative).
+
+Cured bodies are obstacles, not their cubes: a cured brick is solid polymer only where its liquid was; a
+panel may overhang a cube edge into an empty corner of a diagonal neighbour's cell.
+
+Everything is computed in the step's variant frame, so results repeat across steps: an overlap depends only on
+(variant, part, the cured brick's canonical body and its orientation in that frame, its offset), and a removal
+overlap only on the offset *across* the direction (a body two cells ahead blocks exactly when one a cell ahead
+would). Both are cached, which is what lets a 10×10×10 block be checked in seconds.
+
+    >>> report = check_steps(plan, {0: parts_of_variant_0, ...}, {step.canonical_key: (V, F), ...})
+    >>> report.ok, report.message
 """
 
 from __future__ import annotations
@@ -17,14 +32,29 @@ import numpy as np
 
 from assembly.planner import Plan
 from bricks.faces import Face
-from solver.result import SolveResult
+from bricks.rotations import CubeRotation
+
+SWEEP_LENGTH_CELLS = 2.5
+"""Length of the removal sweep in cells, from the part's rearmost point. A body one cell ahead spans 0.5–1.5
+cells from the face plane, so 2.5 reaches past it; bodies farther ahead are tested at one cell (same shadow)."""
+
+
+@dataclass(frozen=True)
+class PartShape:
+    """One fixator part for the check: its closed mesh in the variant frame and the face it sits on."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    face: Face
 
 
 @dataclass(frozen=True)
 class Overlap:
-    part: int          # index of the fixator part (mesh) in the builder's list
-    brick: str         # the cured brick it overlaps
+    part: str          # the fixator part's name (its file in the variant folder)
+    brick: str         # the cured brick it runs into
     volume: float      # mm³
+    kind: str          # "overlap" (in place) or "removal" (on its way out)
 
 
 @dataclass(frozen=True)
@@ -32,7 +62,8 @@ class StepCollision:
     step: int
     brick: str
     checked: bool
-    overlap_volume: float                 # mm³, summed over parts and cured bricks
+    overlap_volume: float                 # mm³, the largest in-place overlap (parts × cured bricks)
+    removal_volume: float = 0.0           # mm³, the largest overlap on the way out
     overlaps: tuple[Overlap, ...] = ()
     parts: int = 0
     cured_checked: int = 0                # cured bricks near enough to be tested
@@ -41,6 +72,13 @@ class StepCollision:
     @property
     def ok(self) -> bool:
         return self.checked and not self.overlaps
+
+    def to_dict(self) -> dict:
+        return {"step": self.step, "brick": self.brick, "checked": self.checked, "ok": self.ok,
+                "overlap_volume_mm3": round(self.overlap_volume, 6), "removal_volume_mm3": round(self.removal_volume, 6),
+                "parts": self.parts, "cured_checked": self.cured_checked, "message": self.message,
+                "overlaps": [{"part": o.part, "brick": o.brick, "volume_mm3": round(o.volume, 6), "kind": o.kind}
+                             for o in self.overlaps]}
 
 
 @dataclass(frozen=True)
@@ -61,26 +99,17 @@ class CollisionReport:
 
     def to_dict(self) -> dict:
         return {"checked": self.checked, "ok": self.ok, "tolerance_mm3": self.tolerance_mm3, "message": self.message,
-                "steps": [{"step": s.step, "brick": s.brick, "checked": s.checked,
-                           "overlap_volume_mm3": round(s.overlap_volume, 6), "parts": s.parts,
-                           "cured_checked": s.cured_checked, "message": s.message,
-                           "overlaps": [{"part": o.part, "brick": o.brick, "volume_mm3": round(o.volume, 6)}
-                                        for o in s.overlaps]} for s in self.steps]}
+                "steps": [s.to_dict() for s in self.steps]}
+
+    def errors(self) -> list[str]:
+        """One line per offending part: step, part, brick and volume."""
+        return [f"step {s.step} ({s.brick}): part {o.part} "
+                f"{'overlaps' if o.kind == 'overlap' else 'cannot be taken out: on its way out it hits'} cured brick "
+                f"'{o.brick}' by {o.volume:.3g} mm³" for s in self.steps for o in s.overlaps]
 
 
-FixatorBuilder = Callable[[object, SolveResult, tuple[Face, ...]], Sequence]
-
-
-def solution_for(solutions, placement) -> SolveResult | None:
-    """A brick's solution from a ``{name: SolveResult}`` mapping or anything with ``.get(spec)`` (SolutionCache)."""
-    if solutions is None:
-        return None
-    if isinstance(solutions, Mapping):
-        return solutions.get(placement.name)
-    return solutions.get(placement.spec)
-
-
-def _manifold(vertices: np.ndarray, faces: np.ndarray):
+def manifold_of(vertices: np.ndarray, faces: np.ndarray):
+    """A manifold3d solid of a closed triangle mesh, or None if the mesh is not a closed manifold."""
     import manifold3d
 
     mesh = manifold3d.Mesh(vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
@@ -91,82 +120,199 @@ def _manifold(vertices: np.ndarray, faces: np.ndarray):
     return solid
 
 
-def body_manifold(solution: SolveResult):
-    """The liquid body as a manifold3d solid (free + wetted faces; with the closures if that is what closes it)."""
-    faces = solution.liquid_faces
-    solid = _manifold(solution.vertices, faces)
-    if solid is None and len(faces) != len(solution.faces):
-        solid = _manifold(solution.vertices, solution.faces)
-    return solid
+def _matrix(rotation: CubeRotation) -> np.ndarray:
+    return np.array(rotation.matrix, dtype=float)
 
 
-def check_step_collisions(plan: Plan, placements: Sequence, solutions, fixator_builder: FixatorBuilder | None = None,
-                          *, tolerance_mm3: float = 1e-3) -> CollisionReport:
-    """For every step, the overlap volume between the step's fixator parts and the cured bricks' bodies."""
-    if fixator_builder is None:
-        return CollisionReport(False, tuple(StepCollision(s.index, s.brick, False, 0.0, message="not checked")
-                                            for s in plan.steps), tolerance_mm3,
-                               "not checked: no fixator builder given (fixators not available) — no collision "
-                               "check was made")
-    import trimesh
+def _affine(rotation: np.ndarray, offset=(0.0, 0.0, 0.0)) -> list[list[float]]:
+    return [[float(rotation[r][0]), float(rotation[r][1]), float(rotation[r][2]), float(offset[r])] for r in range(3)]
 
-    by_name = {p.name: p for p in placements}
-    size = plan.size or next(iter(by_name.values())).spec.size
-    bodies: dict[int, object] = {}     # id(solution) -> Manifold in the brick frame (shared by equal bricks)
-    keep: list = []
-    cured: dict[tuple[int, int, int], str] = {}
+
+def _to_plus_z(face: Face) -> np.ndarray:
+    """An orthonormal matrix taking ``face``'s outward normal to +z (a right-handed frame u, v, n)."""
+    return np.array([face.u_axis, face.v_axis, face.normal], dtype=float)
+
+
+class _Shapes:
+    """Manifolds of parts, their removal sweeps and the oriented cured bodies, each made once."""
+
+    def __init__(self, variant_parts: Mapping[int, Sequence[PartShape]], bodies: Mapping[str, tuple], size: float):
+        self.variant_parts, self.bodies, self.size = variant_parts, bodies, size
+        self._parts: dict[tuple[int, int], tuple] = {}
+        self._oriented: dict[tuple[str, tuple], tuple] = {}
+
+    def part(self, variant: int, k: int):
+        """(manifold, bounds lo, hi, sweep manifold, sweep lo, hi) of part k of a variant, or None if not closed."""
+        key = (variant, k)
+        if key not in self._parts:
+            shape = self.variant_parts[variant][k]
+            solid = manifold_of(shape.vertices, shape.faces)
+            if solid is None:
+                self._parts[key] = None
+            else:
+                q = _to_plus_z(shape.face)
+                local = solid.transform(_affine(q))
+                lo_z = float(local.bounding_box()[2])
+                import manifold3d
+
+                shadow = local.project()
+                prism = manifold3d.Manifold.extrude(shadow, SWEEP_LENGTH_CELLS * self.size).translate((0.0, 0.0, lo_z))
+                sweep = prism.transform(_affine(q.T))
+                self._parts[key] = (solid, *_bounds(solid), sweep, *_bounds(sweep))
+        return self._parts[key]
+
+    def body(self, canonical_key: str, orientation: np.ndarray):
+        """The canonical body of ``canonical_key`` turned by ``orientation`` (manifold, lo, hi), or None."""
+        key = (canonical_key, tuple(int(round(x)) for x in orientation.ravel()))
+        if key not in self._oriented:
+            vertices, faces = self.bodies[canonical_key]
+            turned = np.asarray(vertices, float) @ orientation.T
+            if np.linalg.det(orientation) < 0:
+                faces = np.asarray(faces)[:, ::-1]
+            solid = manifold_of(turned, faces)
+            self._oriented[key] = None if solid is None else (solid, *_bounds(solid))
+        return self._oriented[key]
+
+
+def _bounds(solid) -> tuple[np.ndarray, np.ndarray]:
+    box = solid.bounding_box()
+    return np.array(box[:3], float), np.array(box[3:], float)
+
+
+def _overlap_volume(a, a_lo, a_hi, b, b_lo, b_hi, shift: np.ndarray) -> float:
+    lo, hi = b_lo + shift, b_hi + shift
+    if np.any(a_hi <= lo) or np.any(hi <= a_lo):
+        return 0.0
+    return float((a ^ b.translate(tuple(float(c) for c in shift))).volume())
+
+
+def _cells(lo: np.ndarray, hi: np.ndarray, size: float) -> list[range]:
+    """Lattice offsets whose cells the box [lo, hi] (relative to the brick centre) reaches, per axis."""
+    return [range(math.floor(lo[i] / size + 0.5), math.ceil(hi[i] / size - 0.5) + 1) for i in range(3)]
+
+
+def check_steps(plan: Plan, variant_parts: Mapping[int, Sequence[PartShape]], bodies: Mapping[str, tuple], *,
+                tolerance_mm3: float = 1e-3, progress: Callable[[int, int], None] | None = None) -> CollisionReport:
+    """Overlap and removal of every step's fixator parts against the bricks cured before it (module docstring).
+
+    ``variant_parts[v]``: the parts of variant ``v`` in its frame; ``bodies[key]``: ``(V, F)`` of the closed liquid
+    body of each canonical brick in its canonical frame. A variant or body missing is reported as not checked.
+    """
+    size = plan.size
+    shapes = _Shapes(variant_parts, bodies, size)
+    positions = [s.position for s in plan.steps]
+    lo_cell = np.min(np.array(positions), axis=0) - 1
+    hi_cell = np.max(np.array(positions), axis=0) + 1
+    cured: dict[tuple[int, int, int], object] = {}
+    static_cache: dict[tuple, float] = {}
+    sweep_cache: dict[tuple, float] = {}
     results = []
-    for step in plan.steps:
-        placement = by_name[step.brick]
-        solution = solution_for(solutions, placement)
-        if solution is None:
-            results.append(StepCollision(step.index, step.brick, False, 0.0, message="no solution for this brick"))
-            cured[tuple(placement.position)] = step.brick
-            continue
-        offset = np.array(placement.position, float) * size
-        meshes = list(fixator_builder(placement, solution, step.held_faces))
-        overlaps, problems, tested = [], [], set()
-        for k, mesh in enumerate(meshes):
-            mesh = mesh if isinstance(mesh, trimesh.Trimesh) else mesh.mesh
-            part = _manifold(np.asarray(mesh.vertices) + offset, np.asarray(mesh.faces))
-            if part is None:
-                problems.append(f"part {k} is not a closed manifold mesh (not checked)")
-                continue
-            lo, hi = np.asarray(mesh.bounds[0]) + offset, np.asarray(mesh.bounds[1]) + offset
-            cells = [range(math.floor(lo[i] / size + 0.5), math.ceil(hi[i] / size - 0.5) + 1) for i in range(3)]
-            for i in cells[0]:
-                for j in cells[1]:
-                    for kk in cells[2]:
-                        name = cured.get((i, j, kk))
-                        if name is None:
-                            continue
-                        other = by_name[name]
-                        other_solution = solution_for(solutions, other)
-                        if other_solution is None:
-                            continue
-                        key = id(other_solution)
-                        if key not in bodies:
-                            bodies[key] = body_manifold(other_solution)
-                            keep.append(other_solution)
-                        body = bodies[key]
-                        if body is None:
-                            problems.append(f"body of '{name}' is not a closed manifold mesh (not checked)")
-                            continue
-                        tested.add(name)
-                        moved = body.translate(tuple(float(c) * size for c in other.position))
-                        volume = float((part ^ moved).volume())
-                        if volume > tolerance_mm3:
-                            overlaps.append(Overlap(k, name, volume))
-        total = sum(o.volume for o in overlaps)
-        message = "; ".join(problems) if problems else (
-            "overlaps " + ", ".join(f"'{o.brick}' by {o.volume:.3g} mm³ (part {o.part})" for o in overlaps)
-            if overlaps else "clear")
-        results.append(StepCollision(step.index, step.brick, not problems, total, tuple(overlaps), len(meshes),
-                                     len(tested), message))
-        cured[tuple(placement.position)] = step.brick
+    for number, step in enumerate(plan.steps, 1):
+        results.append(_check_step(step, shapes, cured, static_cache, sweep_cache, tolerance_mm3, lo_cell, hi_cell))
+        cured[tuple(step.position)] = step
+        if progress is not None:
+            progress(number, len(plan.steps))
     checked = all(r.checked for r in results)
     bad = [r for r in results if r.overlaps]
-    message = (f"{len(bad)} of {len(results)} steps collide (worst: step {max(bad, key=lambda r: r.overlap_volume).step})"
-               if bad else f"all {len(results)} steps clear" if checked else
-               f"{sum(not r.checked for r in results)} step(s) could not be checked")
+    if bad:
+        message = f"{len(bad)} of {len(results)} steps collide (first: step {bad[0].step})"
+    elif checked:
+        worst = max((max(r.overlap_volume, r.removal_volume) for r in results), default=0.0)
+        message = f"all {len(results)} steps clear (largest overlap {worst:.3g} mm³, in place or on the way out)"
+    else:
+        message = f"{sum(not r.checked for r in results)} step(s) could not be checked"
     return CollisionReport(checked, tuple(results), tolerance_mm3, message)
+
+
+def _check_step(step, shapes: _Shapes, cured: dict, static_cache: dict, sweep_cache: dict, tolerance: float,
+                lo_cell: np.ndarray, hi_cell: np.ndarray) -> StepCollision:
+    parts = shapes.variant_parts.get(step.variant)
+    if parts is None:
+        return StepCollision(step.index, step.brick, False, 0.0, message="no fixator built for this variant")
+    to_brick = _matrix(step.to_variant).T          # variant frame -> brick (= habitat axes) frame
+    S = _matrix(step.to_variant)
+    p = np.array(step.position)
+    overlaps, problems, tested = [], [], set()
+    worst_static = worst_sweep = 0.0
+    for k, part in enumerate(parts):
+        made = shapes.part(step.variant, k)
+        if made is None:
+            problems.append(f"part {part.name} is not a closed manifold mesh (not checked)")
+            continue
+        solid, lo, hi, sweep, sweep_lo, sweep_hi = made
+        d = np.array(part.face.normal, dtype=int)
+        # in place: every cured brick in the cells the part reaches
+        for offset in _offsets(lo, hi, shapes.size):
+            other = cured.get(tuple(int(c) for c in p + to_brick @ offset))
+            if other is None:
+                continue
+            volume = _cached(static_cache, (step.variant, k, other.canonical_key, _orient(S, other), tuple(offset)),
+                             lambda o=other, off=offset: _against(shapes, solid, lo, hi, o, S, off))
+            if volume is None:
+                problems.append(f"body of '{other.brick}' is not a closed manifold mesh (not checked)")
+                continue
+            tested.add(other.brick)
+            worst_static = max(worst_static, volume)
+            if volume > tolerance:
+                overlaps.append(Overlap(part.name, other.brick, volume, "overlap"))
+        # on the way out: cured bricks in the columns ahead of the part
+        lateral = _lateral_offsets(sweep_lo, sweep_hi, d, shapes.size)
+        reach = _cells_ahead(p, to_brick @ d, lo_cell, hi_cell)
+        for side in lateral:
+            for t in range(0, reach + 1):
+                offset = side + t * d
+                other = cured.get(tuple(int(c) for c in p + to_brick @ offset))
+                if other is None:
+                    continue
+                shifted = side + min(t, 1) * d
+                volume = _cached(sweep_cache, (step.variant, k, other.canonical_key, _orient(S, other), tuple(shifted)),
+                                 lambda o=other, off=shifted: _against(shapes, sweep, sweep_lo, sweep_hi, o, S, off))
+                if volume is None:
+                    continue
+                tested.add(other.brick)
+                worst_sweep = max(worst_sweep, volume)
+                if volume > tolerance:
+                    overlaps.append(Overlap(part.name, other.brick, volume, "removal"))
+                    break
+    message = "; ".join(problems) if problems else (
+        "; ".join(f"{o.part} {'overlaps' if o.kind == 'overlap' else 'is blocked on its way out by'} '{o.brick}' "
+                  f"by {o.volume:.3g} mm³" for o in overlaps) if overlaps else "clear")
+    return StepCollision(step.index, step.brick, not problems, worst_static, worst_sweep, tuple(overlaps), len(parts),
+                         len(tested), message)
+
+
+def _offsets(lo: np.ndarray, hi: np.ndarray, size: float) -> list[np.ndarray]:
+    rx, ry, rz = _cells(lo, hi, size)
+    return [np.array((i, j, k)) for i in rx for j in ry for k in rz if (i, j, k) != (0, 0, 0)]
+
+
+def _lateral_offsets(lo: np.ndarray, hi: np.ndarray, d: np.ndarray, size: float) -> list[np.ndarray]:
+    """Offsets across ``d`` (zero along it) of the columns the box [lo, hi] reaches, the part's own included."""
+    ranges = _cells(lo, hi, size)
+    axis = int(np.argmax(np.abs(d)))
+    ranges[axis] = range(0, 1)
+    return [np.array((i, j, k)) for i in ranges[0] for j in ranges[1] for k in ranges[2]]
+
+
+def _cells_ahead(p: np.ndarray, direction: np.ndarray, lo_cell: np.ndarray, hi_cell: np.ndarray) -> int:
+    """How many cells lie ahead of ``p`` along ``direction`` (a unit lattice vector) inside the grown box."""
+    axis = int(np.argmax(np.abs(direction)))
+    return int(hi_cell[axis] - p[axis]) if direction[axis] > 0 else int(p[axis] - lo_cell[axis])
+
+
+def _orient(S: np.ndarray, other) -> tuple:
+    """The cured brick's canonical body orientation in this step's variant frame, as a hashable matrix."""
+    return tuple(int(x) for x in (S @ _matrix(other.rotation).T).ravel())
+
+
+def _against(shapes: _Shapes, solid, lo, hi, other, S: np.ndarray, offset: np.ndarray) -> float | None:
+    body = shapes.body(other.canonical_key, S @ _matrix(other.rotation).T)
+    if body is None:
+        return None
+    return _overlap_volume(solid, lo, hi, *body, np.asarray(offset, float) * shapes.size)
+
+
+def _cached(cache: dict, key: tuple, compute: Callable[[], float | None]) -> float | None:
+    if key not in cache:
+        cache[key] = compute()
+    return cache[key]

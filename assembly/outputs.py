@@ -1,54 +1,74 @@
-"""Plan outputs: plan.json, plan.md, assembly.step (named solids), build-order.png. Deterministic content."""
+"""Plan outputs: plan.json, plan.md, assembly.step (one named solid per brick), build-order.png.
+
+``plan.json`` is the one machine-readable source of every per-step fact; the fixator and rig outputs of a build
+repeat those facts and a checker can hold them against each other. Identical input gives identical bytes.
+
+    >>> write_outputs("out/", plan, placements, volumes={"A": 6e4}, bodies={"A": ("solutions/A/solution.ply", T)})
+"""
 
 from __future__ import annotations
 
 import json
-import re
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from assembly.collisions import CollisionReport, solution_for
 from assembly.compat import fmt_pos
-from assembly.planner import Plan
+from assembly.planner import Plan, Step
 from bricks.units import mm3_to_ml
 
-STEP_TIMESTAMP = "2000-01-01T00:00:00"
-"""Fixed STEP header time stamp, so identical input gives a byte-identical file."""
+
+def step_folder(step: Step, steps: int) -> str:
+    """The folder of a step's placed fixator, relative to the output folder: ``steps/<NN>-<brick>``."""
+    width = max(2, len(str(steps)))
+    return f"steps/{step.index:0{width}d}-{step.brick}"
 
 
-def step_volumes(plan: Plan, placements: Sequence, solutions) -> list[tuple[float | None, str]]:
-    """Polymer volume of each step (mm³) and where it comes from (solution, spec, or unknown)."""
+def world_transform(position: Sequence[int], size: float, rotation: np.ndarray | None = None) -> list[list[float]]:
+    """4×4 matrix (mm): ``rotation`` (file frame → brick axes, default identity), then the brick centre at
+    ``position × size``."""
+    matrix = np.eye(4)
+    if rotation is not None:
+        matrix[:3, :3] = rotation
+    matrix[:3, 3] = np.asarray(position, float) * size
+    return [[float(x) + 0.0 for x in row] for row in matrix]
+
+
+def rings_data(spec) -> list[dict]:
+    """Every ring of a brick with its label, face, (u, v) centre and radii, in the brick frame."""
+    rows = []
+    for ring, geometry in zip(spec.rings, spec.ring_geometries(), strict=True):
+        row = {"label": geometry.label, "face": geometry.face.value, "center": [float(c) for c in ring.center]}
+        for key in ("r_in", "r_out", "r"):
+            value = getattr(ring, key)
+            if value is not None:
+                row[key] = float(value)
+        rows.append(row)
+    return rows
+
+
+def plan_data(plan: Plan, placements: Sequence, volumes: Mapping[str, float | None] | None = None,
+              bodies: Mapping[str, tuple[str, list]] | None = None) -> dict:
+    """The plan as JSON data: every step with its rings, held faces, faces against cured bricks, port rings, the
+    folder of its fixator, its liquid body (file and placement) and its polymer volume (mm³)."""
     by_name = {p.name: p for p in placements}
-    result = []
-    for step in plan.steps:
-        placement = by_name[step.brick]
-        solution = solution_for(solutions, placement)
-        if solution is not None:
-            result.append((float(solution.volume), "solution" if solution.converged else "solution (not converged)"))
-        elif isinstance(placement.spec.volume, float):
-            result.append((placement.spec.volume, "spec"))
-        else:
-            result.append((None, "unknown"))
-    return result
-
-
-def plan_data(plan: Plan, placements: Sequence, solutions=None, collisions: CollisionReport | None = None) -> dict:
     data = plan.to_dict()
-    cumulative = 0.0
-    known = True
-    for step, (volume, source) in zip(data["steps"], step_volumes(plan, placements, solutions), strict=True):
-        step["polymer_volume_mm3"] = None if volume is None else round(volume, 6)
-        step["volume_source"] = source
+    cumulative, known = 0.0, True
+    for step, row in zip(plan.steps, data["steps"], strict=True):
+        row["rings"] = rings_data(by_name[step.brick].spec)
+        row["fixator"] = step_folder(step, len(plan.steps))
+        body = (bodies or {}).get(step.brick)
+        row["body"] = {"file": body[0], "world_transform": body[1]} if body else None
+        volume = (volumes or {}).get(step.brick)
+        row["polymer_volume_mm3"] = None if volume is None else round(float(volume), 6)
         if volume is None:
             known = False
         else:
-            cumulative += volume
-        step["cumulative_volume_mm3"] = round(cumulative, 6) if known else None
+            cumulative += float(volume)
+        row["cumulative_volume_mm3"] = round(cumulative, 6) if known else None
     data["total_polymer_volume_mm3"] = round(cumulative, 6) if known else None
-    data["collisions"] = collisions.to_dict() if collisions is not None else {
-        "checked": False, "message": "not checked: no collision check was run"}
     return data
 
 
@@ -57,209 +77,69 @@ def _ml(value: float | None) -> str:
 
 
 def render_markdown(data: dict) -> str:
+    """plan.md: the plan for people — why this order, every step with its faces and ports, the variants."""
     lines = [f"# Assembly plan: {data['bricks']} bricks of {data['size_mm']:g} mm", ""]
-    total = data["total_polymer_volume_mm3"]
-    lines += [f"- polymer in total: {_ml(total)} ml", f"- fixator variants: {data['fixator_variants']}",
+    lines += [f"- polymer in total: {_ml(data['total_polymer_volume_mm3'])} ml",
+              f"- fixator variants: {data['fixator_variants']} (one fixator each, reused by its steps; see fixators/)",
               f"- distinct brick configurations (one solve each): {len(data['canonical_keys'])}",
-              f"- collision check: {data['collisions']['message']}", "", "## Why this order", ""]
+              "- each step's placed fixator, its collision and removal checks: `steps/<NN>-<brick>/placement.json`",
+              "", "## Why this order", ""]
     lines += [f"{i}. {rule}" for i, rule in enumerate(data["rules"], 1)]
     if data["notes"]:
         lines += ["", "## Notes", ""] + [f"- {n}" for n in data["notes"]]
-    collisions = {s["step"]: s for s in data["collisions"].get("steps", [])}
     lines += ["", "## Steps", "",
-              "| step | brick | position | cured neighbours | held faces (fixator) | inlet | illumination | variant "
-              "| polymer (ml) | cumulative (ml) | fixator overlap (mm³) |",
-              "|---:|---|---|---|---|---|---|---:|---:|---:|---:|"]
+              "| step | brick | position | against cured | held faces (fixator) | inlet | inflation | illumination "
+              "| variant | polymer (ml) | cumulative (ml) |",
+              "|---:|---|---|---|---|---|---|---|---:|---:|---:|"]
     for s in data["steps"]:
-        cured = ", ".join(f"{c['brick']} ({c['face']})" for c in s["cured_neighbours"]) or "–"
-        c = collisions.get(s["step"])
-        overlap = (f"{c['overlap_volume_mm3']:.3g}" if c and c["checked"] else "not checked")
+        cured = ", ".join(f"{c['face']} ({c['brick']})" for c in s["cured_neighbours"])
+        bare = [f for f in s["against_cured"] if f not in {c["face"] for c in s["cured_neighbours"]}]
+        cured = ", ".join(x for x in (cured, " ".join(f"{f} (bare)" for f in bare)) if x) or "–"
+        ports = s["ports"]
         lines.append(f"| {s['step']} | {s['brick']} | {fmt_pos(tuple(s['position']))} | {cured} | "
-                     f"{' '.join(s['held_faces']) or '–'} | {s['ports']['inlet']} | {s['ports']['illumination']} | "
-                     f"{s['fixator_variant']} | {_ml(s['polymer_volume_mm3'])} | {_ml(s['cumulative_volume_mm3'])} | "
-                     f"{overlap} |")
-    lines += ["", "## Fixator variants", "", "| variant | canonical brick | held faces (canonical frame) | steps |",
-              "|---:|---|---|---|"]
+                     f"{' '.join(s['held_faces']) or '–'} | {ports['inlet']} | {ports['inflation']} | "
+                     f"{ports['illumination']} | v{s['fixator_variant']} | {_ml(s['polymer_volume_mm3'])} | "
+                     f"{_ml(s['cumulative_volume_mm3'])} |")
+    lines += ["", "## Fixator variants", "",
+              "| variant | canonical brick | held faces | against cured | inlet | inflation | illumination | steps |",
+              "|---|---|---|---|---|---|---|---|"]
     for v in data["variants"]:
         steps = v["steps"]
         shown = ", ".join(str(x) for x in steps[:12]) + (f" … ({len(steps)} steps)" if len(steps) > 12 else "")
-        lines.append(f"| {v['variant']} | {v['canonical_key']} | {' '.join(v['held_faces'])} | {shown} |")
+        ports = v["ports"]
+        lines.append(f"| {v['name']} | {v['canonical_key']} | {' '.join(v['held_faces'])} | "
+                     f"{' '.join(v['against_cured']) or '–'} | {ports.get('inlet', '')} | {ports.get('inflation', '')} | "
+                     f"{ports.get('illumination', '')} | {shown} |")
+    lines += ["", "Faces and rings of a variant are in its own frame (the canonical brick's); `to_variant` in plan.json "
+              "turns a step's brick frame into it."]
     return "\n".join(lines) + "\n"
 
 
-# --------------------------------------------------------------------------------------------- STEP
-
-
-def coarse(vertices: np.ndarray, faces: np.ndarray, max_triangles: int) -> tuple[np.ndarray, np.ndarray]:
-    """Vertex clustering down to at most ``max_triangles`` (for the assembly STEP only; deterministic)."""
-    vertices, faces = np.asarray(vertices, float), np.asarray(faces, np.int64)
-    if len(faces) <= max_triangles:
-        return vertices, faces
-    extent = float(np.ptp(vertices, axis=0).max()) or 1.0
-    h = extent / 64.0
-    while True:
-        keys = np.floor(vertices / h).astype(np.int64)
-        _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-        inverse = inverse.ravel()
-        tri = inverse[faces]
-        good = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
-        tri = tri[good]
-        tri = np.unique(tri, axis=0) if len(tri) else tri
-        if len(tri) <= max_triangles:
-            # representative vertex: the mean of its cluster
-            sums = np.zeros((len(first), 3))
-            np.add.at(sums, inverse, vertices)
-            counts = np.bincount(inverse, minlength=len(first))[:, None]
-            return sums / counts, tri
-        h *= 1.5
-
-
-def mesh_shape(vertices: np.ndarray, faces: np.ndarray):
-    """An OCP solid of planar triangles with shared vertices and edges (built directly: no sewing, fast)."""
-    from OCP.BRep import BRep_Builder
-    from OCP.BRepBuilderAPI import (
-        BRepBuilderAPI_MakeEdge,
-        BRepBuilderAPI_MakeFace,
-        BRepBuilderAPI_MakeVertex,
-        BRepBuilderAPI_MakeWire,
-    )
-    from OCP.gp import gp_Pnt
-    from OCP.TopoDS import TopoDS_Shell, TopoDS_Solid
-
-    builder = BRep_Builder()
-    shell = TopoDS_Shell()
-    builder.MakeShell(shell)
-    points = [BRepBuilderAPI_MakeVertex(gp_Pnt(*map(float, v))).Vertex() for v in vertices]
-    edges: dict[tuple[int, int], object] = {}
-
-    def edge(a: int, b: int):
-        key = (a, b) if a < b else (b, a)
-        if key not in edges:
-            edges[key] = BRepBuilderAPI_MakeEdge(points[key[0]], points[key[1]]).Edge()
-        return edges[key]
-
-    count = 0
-    for a, b, c in np.asarray(faces, dtype=np.int64).tolist():
-        wire = BRepBuilderAPI_MakeWire(edge(a, b), edge(b, c), edge(c, a))
-        if not wire.IsDone():
-            continue
-        face = BRepBuilderAPI_MakeFace(wire.Wire(), True)
-        if face.IsDone():
-            builder.Add(shell, face.Face())
-            count += 1
-    shell.Closed(True)
-    solid = TopoDS_Solid()
-    builder.MakeSolid(solid)
-    builder.Add(solid, shell)
-    return solid
-
-
-def write_step(path: Path, plan: Plan, placements: Sequence, solutions, fixators: Mapping | None = None,
-               max_triangles: int = 1500) -> Path:
-    """assembly.step: every brick's liquid body as a solid named after the brick (optionally each step's fixator
-    parts, named ``step<k>-<brick>-fixator<i>``), placed at its lattice position."""
-    from build123d import Compound, Location, Solid, export_step
-
-    by_name = {p.name: p for p in placements}
-    size = plan.size
-    shapes: dict[int, object] = {}
-    keep: list = []
-    children = []
-    for step in plan.steps:
-        placement = by_name[step.brick]
-        offset = tuple(float(c) * size for c in placement.position)
-        solution = solution_for(solutions, placement)
-        if solution is not None:
-            key = id(solution)
-            if key not in shapes:
-                v, f = coarse(solution.vertices, solution.liquid_faces, max_triangles)
-                shapes[key] = mesh_shape(v, f)
-                keep.append(solution)
-            raw = shapes[key]
-            body = Solid(raw).moved(Location(offset))
-            body.label = placement.name
-            children.append(body)
-        for i, mesh in enumerate((fixators or {}).get(step.brick, ()) or ()):
-            mesh = getattr(mesh, "mesh", mesh)
-            v, f = coarse(mesh.vertices, mesh.faces, max_triangles)
-            raw = mesh_shape(v, f)
-            part = Solid(raw).moved(Location(offset))
-            part.label = f"step{step.index}-{placement.name}-fixator{i}"
-            children.append(part)
-    if not children:
-        raise ValueError("no solved bodies to write into assembly.step")
-    assembly = Compound(children=children)
-    assembly.label = "assembly"
-    export_step(assembly, str(path), timestamp=STEP_TIMESTAMP)
-    # OCCT numbers assembly occurrences with a process-wide counter: renumber them so the file only depends
-    # on the input
-    text = path.read_text(encoding="utf-8")
-    counter = iter(range(1, 1 << 30))
-    text = re.sub(r"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('\d+'", lambda m: f"NEXT_ASSEMBLY_USAGE_OCCURRENCE('{next(counter)}'", text)
-    path.write_text(text, encoding="utf-8")
+def _write_text(path: Path, text: str) -> Path:
+    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    temporary.write_text(text, encoding="utf-8")
+    os.replace(temporary, path)
     return path
 
 
-# --------------------------------------------------------------------------------------------- picture
-
-
-def write_picture(path: Path, plan: Plan) -> Path:
-    """build-order.png: every brick a cube coloured by its step (viridis: early dark, late bright)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    positions = np.array([s.position for s in plan.steps], dtype=int)
-    lo = positions.min(axis=0)
-    dims = positions.max(axis=0) - lo + 1
-    filled = np.zeros(dims, dtype=bool)
-    colours = np.zeros((*dims, 4))
-    cmap = matplotlib.colormaps["viridis"]
-    n = len(plan.steps)
-    for step in plan.steps:
-        i, j, k = np.array(step.position) - lo
-        filled[i, j, k] = True
-        colours[i, j, k] = cmap((step.index - 1) / max(n - 1, 1))
-    figure = plt.figure(figsize=(6, 5), dpi=100)
-    axes = figure.add_subplot(projection="3d")
-    axes.voxels(filled, facecolors=colours, edgecolor=(0, 0, 0, 0.3), linewidth=0.3)
-    if n <= 40:
-        for step in plan.steps:
-            c = np.array(step.position) - lo + 0.5
-            axes.text(*c, str(step.index), ha="center", va="center", fontsize=7, color="white")
-    axes.set_box_aspect(tuple(int(d) for d in dims))
-    axes.set_xlabel("i (x)")
-    axes.set_ylabel("j (y)")
-    axes.set_zlabel("k (z)")
-    axes.set_title(f"Build order: {n} bricks (colour = step)")
-    mappable = matplotlib.cm.ScalarMappable(cmap=cmap, norm=matplotlib.colors.Normalize(1, max(n, 2)))
-    figure.colorbar(mappable, ax=axes, shrink=0.6, label="step")
-    figure.savefig(path, metadata={"Software": None})
-    plt.close(figure)
-    return path
-
-
-def write_outputs(directory, plan: Plan, placements: Sequence, solutions, fixators: Mapping | None = None, *,
-                  collisions: CollisionReport | None = None, picture: bool = True, step_file: bool = True,
-                  max_triangles: int = 1500) -> list[Path]:
-    """Write plan.json, plan.md, assembly.step and build-order.png into ``directory``; return the paths.
-
-    ``solutions``: ``{brick name: SolveResult}`` in each brick's own frame (or a :class:`SolutionCache`);
-    ``fixators``: optional ``{brick name: [trimesh meshes]}`` in the brick frame, added to assembly.step.
-    """
+def write_outputs(directory, plan: Plan, placements: Sequence, *, volumes: Mapping[str, float | None] | None = None,
+                  bodies: Mapping[str, tuple[str, list]] | None = None,
+                  meshes: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None, picture: bool = True) -> list[Path]:
+    """Write plan.json, plan.md, build-order.png and — given ``meshes`` (``{brick: (V, F)}`` of each liquid body in
+    the habitat frame) — assembly.step into ``directory``; return the paths."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    data = plan_data(plan, placements, solutions, collisions)
-    written = []
-    path = directory / "plan.json"
-    path.write_text(json.dumps(data, indent=1, sort_keys=True, ensure_ascii=False) + "\n", encoding="utf-8")
-    written.append(path)
-    path = directory / "plan.md"
-    path.write_text(render_markdown(data), encoding="utf-8")
-    written.append(path)
-    if step_file and solutions is not None:
-        written.append(write_step(directory / "assembly.step", plan, placements, solutions, fixators, max_triangles))
+    data = plan_data(plan, placements, volumes, bodies)
+    written = [_write_text(directory / "plan.json", json.dumps(data, indent=1, sort_keys=True, ensure_ascii=False) + "\n"),
+               _write_text(directory / "plan.md", render_markdown(data))]
+    if meshes:
+        from assembly.step_export import write_assembly_step
+
+        ordered = [(s.brick, *meshes[s.brick]) for s in plan.steps if s.brick in meshes]
+        written.append(write_assembly_step(directory / "assembly.step", ordered))
     if picture:
-        written.append(write_picture(directory / "build-order.png", plan))
+        from assembly.picture import write_build_order_png
+
+        written.append(write_build_order_png(directory / "build-order.png",
+                                             [(s.index, s.brick, s.position) for s in plan.steps], plan.size))
     return written

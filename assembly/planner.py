@@ -61,8 +61,41 @@ class PortFaces:
 
 
 @dataclass(frozen=True)
+class Ports:
+    """The rings (labels ``"<face>#<k>"``) that carry the polymer inlet, the inflation port and the UV port."""
+
+    inlet: str
+    inflation: str
+    illumination: str
+
+    def to_dict(self) -> dict[str, str]:
+        return {"inlet": self.inlet, "inflation": self.inflation, "illumination": self.illumination}
+
+    def relabelled(self, labels: dict[str, str]) -> Ports:
+        """The same rings under another frame's labels (``BrickSpec.ring_labels_rotated``)."""
+        return Ports(labels[self.inlet], labels[self.inflation], labels[self.illumination])
+
+    @property
+    def faces(self) -> tuple[Face, ...]:
+        """The faces of the three port rings, without repeats."""
+        return tuple(dict.fromkeys(Face(label.split("#")[0]) for label in (self.inlet, self.inflation, self.illumination)))
+
+
+@dataclass(frozen=True)
+class PortRequirements:
+    """What a ring must offer to carry a port; the front door fills it from the fixator settings.
+
+    ``illumination_min_r_in``: the UV source passes the ring opening (mm); ``inlet_min_width``: the inlet channel
+    fits the wetted annulus, ``r_out − r_in`` (mm). Zero accepts every ring.
+    """
+
+    illumination_min_r_in: float = 0.0
+    inlet_min_width: float = 0.0
+
+
+@dataclass(frozen=True)
 class Step:
-    """One build step (``index`` from 1)."""
+    """One build step (``index`` from 1). Faces and ring labels are in the brick's own frame."""
 
     index: int
     brick: str
@@ -73,6 +106,9 @@ class Step:
     canonical_key: str                 # identifies the brick up to a cube rotation (one solve per key)
     rotation: CubeRotation             # spec.rotated(rotation) == canonical spec
     variant: int                       # fixator variant (index into Plan.variants)
+    against_cured: tuple[Face, ...] = ()   # faces touching a cured brick (with or without rings): no fixator part
+    ports: Ports | None = None
+    to_variant: CubeRotation = IDENTITY    # brick frame -> the variant's frame (a rotation, never a mirror)
     enclosed_held_faces: tuple[Face, ...] = ()  # held faces whose neighbour cell is an enclosed cavity
 
     def to_dict(self) -> dict:
@@ -81,21 +117,33 @@ class Step:
             "cured_neighbours": [{"brick": c.name, "position": list(c.position), "face": c.face.value,
                                   "neighbour_face": c.neighbour_face.value} for c in self.cured_neighbours],
             "held_faces": [f.value for f in self.held_faces],
-            "ports": {"inlet": self.port_faces.inlet.value, "illumination": self.port_faces.illumination.value,
-                      "reachable": [f.value for f in self.port_faces.reachable]},
+            "against_cured": [f.value for f in self.against_cured],
+            "ports": self.ports.to_dict() if self.ports else {},
+            "port_faces": {"inlet": self.port_faces.inlet.value, "illumination": self.port_faces.illumination.value,
+                           "reachable": [f.value for f in self.port_faces.reachable]},
             "canonical_key": self.canonical_key, "rotation": [list(r) for r in self.rotation.matrix],
-            "fixator_variant": self.variant, "enclosed_held_faces": [f.value for f in self.enclosed_held_faces],
+            "fixator_variant": self.variant, "to_variant": [list(r) for r in self.to_variant.matrix],
+            "enclosed_held_faces": [f.value for f in self.enclosed_held_faces],
         }
 
 
 @dataclass(frozen=True)
 class FixatorVariant:
-    """A distinct fixator: a canonical brick and the faces it holds (in the canonical frame)."""
+    """A distinct fixator: a canonical brick with the faces it holds, the faces against cured bricks and the
+    port rings, all in the variant's frame (the canonical brick's frame). Steps map onto it by
+    :attr:`Step.to_variant`."""
 
     index: int
     canonical_key: str
     held_faces: tuple[Face, ...]
     steps: tuple[int, ...]
+    against_cured: tuple[Face, ...] = ()
+    ports: Ports | None = None
+
+    @property
+    def name(self) -> str:
+        """The variant's folder name, ``v<index>``."""
+        return f"v{self.index}"
 
 
 @dataclass(frozen=True)
@@ -122,14 +170,20 @@ class Plan:
             "size_mm": self.size, "bricks": len(self.steps), "fixator_variants": self.fixator_variants,
             "rules": list(self.rules), "notes": list(self.notes),
             "canonical_keys": list(self.canonical_keys),
-            "variants": [{"variant": v.index, "canonical_key": v.canonical_key,
-                          "held_faces": [f.value for f in v.held_faces], "steps": list(v.steps)} for v in self.variants],
+            "variants": [{"variant": v.index, "name": v.name, "canonical_key": v.canonical_key,
+                          "held_faces": [f.value for f in v.held_faces], "against_cured": [f.value for f in v.against_cured],
+                          "ports": v.ports.to_dict() if v.ports else {}, "steps": list(v.steps)} for v in self.variants],
             "candidates": list(self.candidates),
             "steps": [s.to_dict() for s in self.steps],
         }
 
 
 # --------------------------------------------------------------------------------------------- symmetry
+
+_FACE_MAPS: dict[CubeRotation, dict[Face, Face]] = {r: {f: r.face(f) for f in Face} for r in ROTATIONS}
+"""Where each rotation carries each face (the planner asks this thousands of times)."""
+_FACE_INDEX: dict[Face, int] = {f: f.index for f in Face}
+
 
 class _Symmetry:
     """Canonical forms per distinct spec, and canonical held-face sets (for counting fixator variants)."""
@@ -145,6 +199,33 @@ class _Symmetry:
             # every rotation carrying spec onto its canonical form (more than one for a symmetric brick)
             self.stabiliser.append(tuple(r for r in ROTATIONS if spec.rotated(r) == canon))
         self._held: dict[tuple[int, frozenset], tuple[str, tuple[Face, ...]]] = {}
+        self._labels: dict[tuple[int, CubeRotation], dict[str, str]] = {}
+        self._frames: dict[tuple, tuple] = {}
+
+    def variant_frame(self, sid: int, spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...],
+                      ports: Ports) -> tuple[tuple, CubeRotation, tuple[Face, ...], tuple[Face, ...], Ports]:
+        """The fixator variant of a step: its key, the rotation brick → variant frame, and the held faces, faces
+        against cured bricks and ports in that frame. Among the rotations onto the canonical brick the one giving
+        the smallest description is taken, so equal fixators up to the brick's symmetry share one variant."""
+        memo = (sid, held, against, ports)
+        if memo in self._frames:
+            return self._frames[memo]
+        best = None
+        for rotation in self.stabiliser[sid]:
+            labels = self._labels.get((sid, rotation))
+            if labels is None:
+                labels = self._labels[(sid, rotation)] = spec.ring_labels_rotated(rotation)
+            face_map = _FACE_MAPS[rotation]
+            held_v = tuple(sorted((face_map[f] for f in held), key=_FACE_INDEX.__getitem__))
+            against_v = tuple(sorted((face_map[f] for f in against), key=_FACE_INDEX.__getitem__))
+            ports_v = ports.relabelled(labels)
+            key = (self.keys[sid], tuple(f.index for f in held_v), tuple(f.index for f in against_v),
+                   (ports_v.inlet, ports_v.inflation, ports_v.illumination))
+            if best is None or key < best[0]:
+                best = (key, rotation, held_v, against_v, ports_v)
+        assert best is not None
+        self._frames[memo] = best
+        return best
 
     def variant_key(self, sid: int, held: frozenset) -> tuple[str, tuple[Face, ...]]:
         key = (sid, held)
@@ -169,6 +250,7 @@ class _Removal:
     held: tuple[Face, ...]
     ports: tuple[Face, ...]
     enclosed: tuple[Face, ...]
+    against: tuple[Face, ...] = ()
 
 
 class _Stuck(Exception):
@@ -205,13 +287,16 @@ class _Grid:
         return (int(x + self.lo[0]), int(y + self.lo[1]), int(z + self.lo[2]))
 
 
-def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: int) -> list[_Removal]:
-    """Removal order (last-built first). ``tie[b]``: forward tie-break key (smaller builds earlier)."""
+def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: int,
+          port_faces: Sequence[frozenset] | None = None) -> list[_Removal]:
+    """Removal order (last-built first). ``tie[b]``: forward tie-break key (smaller builds earlier).
+    ``port_faces[b]``: the faces of brick b whose rings can carry the UV port (default: every ring face)."""
     n = len(lattice.positions)
     occupied = bytearray(grid.initial_occupied.tobytes())
     reached = bytearray(grid.initial_reached.tobytes())
     brick_at = {c: b for b, c in enumerate(grid.cell)}
     ring_faces, bonds, cell, steps = lattice.ring_faces, lattice.bonds, grid.cell, grid.steps
+    port_faces = port_faces or ring_faces
     removed = bytearray(n)
     remaining = n
 
@@ -234,7 +319,7 @@ def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: 
 
     parents = parent_counts()
     # open[b]: ring faces of b that are free and reachable now (monotone: only grows)
-    open_count = [sum(1 for f in ring_faces[b] if reached[cell[b] + steps[f]]) for b in range(n)]
+    open_count = [sum(1 for f in port_faces[b] if reached[cell[b] + steps[f]]) for b in range(n)]
     heap: list[tuple] = []
     waiting: dict[int, list[int]] = {}
 
@@ -279,6 +364,7 @@ def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: 
         held = tuple(f for f in Face if f in ring_faces[b] and f not in cured_faces)
         ports = tuple(f for f in held if reached[c + steps[f]])
         enclosed = tuple(f for f in held if not reached[c + steps[f]])
+        against = tuple(f for f in Face if occupied[c + steps[f]])
         removed[b] = 1
         remaining -= 1
         occupied[c] = 0
@@ -295,7 +381,7 @@ def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: 
                     y = x + s
                     if occupied[y]:
                         nb = brick_at[y]
-                        if f.opposite in ring_faces[nb]:
+                        if f.opposite in port_faces[nb]:
                             open_count[nb] += 1
                             if open_count[nb] == need:
                                 push(nb)
@@ -304,7 +390,7 @@ def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: 
                         queue.append(y)
         for w in waiting.pop(b, ()):
             push(w)
-        return _Removal(b, cured, held, ports, enclosed)
+        return _Removal(b, cured, held, ports, enclosed, against)
 
     order: list[_Removal] = []
     while remaining > 1:
@@ -349,6 +435,99 @@ def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: 
 
 # --------------------------------------------------------------------------------------------- planning
 
+def _ring_table(spec: BrickSpec) -> dict[Face, list[tuple[str, float, float]]]:
+    """Per face, its rings as ``(label, r_in, width)``; a sheet ring counts its circle as r_in and no width."""
+    table: dict[Face, list[tuple[str, float, float]]] = {}
+    for g in spec.ring_geometries():
+        r_in = g.r_in if g.r_in is not None else g.r
+        width = (g.r_out - g.r_in) if g.r_in is not None and g.r_out is not None else 0.0
+        table.setdefault(g.face, []).append((g.label, r_in, width))
+    return table
+
+
+def _uv_faces(lattice: Lattice, requirements: PortRequirements) -> list[frozenset]:
+    """Per brick, the faces with a ring the UV source passes through."""
+    per_spec = []
+    for spec in lattice.specs:
+        table = _ring_table(spec)
+        per_spec.append(frozenset(f for f, rings in table.items()
+                                  if any(r_in >= requirements.illumination_min_r_in for _, r_in, _ in rings)))
+    return [per_spec[sid] for sid in lattice.spec_ids]
+
+
+def choose_ports(spec: BrickSpec, reachable: Sequence[Face], requirements: PortRequirements) -> Ports | None:
+    """The port rings of one step among the rings on ``reachable`` faces (in order of preference), or None.
+
+    Illumination: the first face with a ring the UV source passes (the ring with the largest opening).
+    Inlet: the widest ring wide enough for the channel, preferably on another face than the UV port.
+    Inflation: a ring on the face opposite the UV port (the device pushes the liquid towards the light),
+    else another ring than the UV port, else the UV ring itself (one plug with both ports).
+
+        >>> from bricks import BrickSpec, Ring
+        >>> ref = BrickSpec(size=80.0, volume=6e4, rings=[Ring(face="all", r_in=20.0, r_out=25.0)])
+        >>> choose_ports(ref, [Face.PZ, Face.PX], PortRequirements())
+        Ports(inlet='+x#0', inflation='-z#0', illumination='+z#0')
+    """
+    table = _ring_table(spec)
+    order = list(dict.fromkeys(reachable))
+    illumination = None
+    for f in order:
+        fits = [r for r in table.get(f, []) if r[1] >= requirements.illumination_min_r_in]
+        if fits:
+            illumination = max(fits, key=lambda r: (r[1], -int(r[0].split("#")[1])))
+            break
+    if illumination is None:
+        return None
+    uv_face = Face(illumination[0].split("#")[0])
+    wide = [(f, r) for f in order for r in table.get(f, []) if r[2] >= requirements.inlet_min_width]
+    if not wide:
+        return None
+    inlet = min(wide, key=lambda fr: (fr[1][0] == illumination[0], fr[0] == uv_face, order.index(fr[0]), -fr[1][2]))[1]
+    rings = [(f, r) for f in order for r in table.get(f, [])]
+    inflation = min(rings, key=lambda fr: (fr[0] != uv_face.opposite, fr[1][0] == illumination[0],
+                                           fr[1][0] == inlet[0], order.index(fr[0])))[1]
+    return Ports(inlet=inlet[0], inflation=inflation[0], illumination=illumination[0])
+
+
+def _steps(lattice: Lattice, symmetry: _Symmetry, removals: Sequence[_Removal], ranked: Sequence[Face],
+           requirements: PortRequirements) -> tuple[list[Step], tuple[FixatorVariant, ...]]:
+    """The steps of a peeling read forwards, each with its ports and fixator variant."""
+    names, positions = [pl.name for pl in lattice.placements], lattice.positions
+    steps: list[Step] = []
+    variant_index: dict[tuple, int] = {}
+    variant_facts: dict[int, tuple] = {}
+    variant_steps: dict[int, list[int]] = {}
+    for i, r in enumerate(reversed(removals)):
+        b = r.brick
+        sid = lattice.spec_ids[b]
+        spec = lattice.specs[sid]
+        reach = tuple(f for f in ranked if f in r.ports)
+        if not reach:  # only the first brick may have none (all faces free and outside)
+            reach = tuple(f for f in ranked if f in r.held)
+        ports = choose_ports(spec, reach, requirements)
+        if ports is None:
+            raise AssemblyError(
+                f"step {i + 1}: brick {who(lattice.placements[b])}: no ring on its reachable free faces "
+                f"({' '.join(f.value for f in reach)}) can carry the ports — the UV port needs r_in ≥ "
+                f"{requirements.illumination_min_r_in:g} mm and the inlet a ring ≥ {requirements.inlet_min_width:g} mm "
+                f"wide", (names[b],))
+        key, to_variant, held_v, against_v, ports_v = symmetry.variant_frame(sid, spec, r.held, r.against, ports)
+        v = variant_index.setdefault(key, len(variant_index))
+        variant_facts.setdefault(v, (key[0], held_v, against_v, ports_v))
+        variant_steps.setdefault(v, []).append(i + 1)
+        illumination = Face(ports.illumination.split("#")[0])
+        inlet = Face(ports.inlet.split("#")[0])
+        steps.append(Step(
+            index=i + 1, brick=names[b], position=positions[b],
+            cured_neighbours=tuple(CuredNeighbour(names[nb], positions[nb], f, f.opposite) for f, nb in r.cured),
+            held_faces=r.held, port_faces=PortFaces(inlet, illumination, reach),
+            canonical_key=symmetry.keys[sid], rotation=symmetry.canonical[sid][1], variant=v,
+            against_cured=r.against, ports=ports, to_variant=to_variant, enclosed_held_faces=r.enclosed))
+    variants = tuple(FixatorVariant(v, facts[0], facts[1], tuple(variant_steps[v]), facts[2], facts[3])
+                     for v, facts in sorted(variant_facts.items()))
+    return steps, variants
+
+
 def _describe_block(lattice: Lattice, grid: _Grid, remaining: list[int], b: int, reason: str) -> str:
     pl = lattice.placements[b]
     left = set(remaining)
@@ -373,14 +552,18 @@ def _describe_block(lattice: Lattice, grid: _Grid, remaining: list[int], b: int,
 
 
 def plan(placements: Sequence, *, ports: PortPreferences | None = None, tolerance_mm: float = 0.01,
-         first_brick: str | None = None, lattice: Lattice | None = None) -> Plan:
+         first_brick: str | None = None, lattice: Lattice | None = None,
+         requirements: PortRequirements | None = None) -> Plan:
     """Check compatibility and find a build order (see the module docstring).
 
     ``placements``: objects with ``.name``, ``.position`` (3 ints) and ``.spec`` (:class:`BrickSpec`).
-    Raises :class:`AssemblyError` for incompatible faces, disconnected or overlapping bricks, and when no
-    order works (naming the brick that blocks and why).
+    ``requirements``: what a ring must offer to carry the UV port or the inlet (default: any ring).
+    Raises :class:`AssemblyError` for incompatible faces, disconnected or overlapping bricks, when no
+    order works (naming the brick that blocks and why) and when a step would hold a ring towards an enclosed
+    cavity (its fixator part could not be taken out).
     """
     ports = ports or PortPreferences()
+    requirements = requirements or PortRequirements()
     lattice = lattice or check_compatibility(placements, tolerance_mm=tolerance_mm)
     n = len(lattice.positions)
     need = 2 if ports.distinct else 1
@@ -389,6 +572,7 @@ def plan(placements: Sequence, *, ports: PortPreferences | None = None, toleranc
     positions = lattice.positions
     names = [pl.name for pl in lattice.placements]
 
+    uv_faces = _uv_faces(lattice, requirements)
     # candidate first bricks
     roots: list[tuple[str, int]] = []
     if first_brick is not None:
@@ -410,7 +594,7 @@ def plan(placements: Sequence, *, ports: PortPreferences | None = None, toleranc
     for root_label, root in roots:
         for tie_label, tie in ties:
             try:
-                removals = _peel(lattice, grid, root, tie, need)
+                removals = _peel(lattice, grid, root, tie, need, uv_faces)
             except _Stuck as error:
                 stuck = stuck or error
                 continue
@@ -462,32 +646,15 @@ def plan(placements: Sequence, *, ports: PortPreferences | None = None, toleranc
                  f"({best['first_brick_rule']}); bricks built outward by bond distance from it, ties {best['tie_break']}")
 
     removals = results[best["candidate"]][3]
-    steps, variant_index, variant_steps = [], {}, {}
-    for i, r in enumerate(reversed(removals)):
-        b = r.brick
-        sid = lattice.spec_ids[b]
-        vkey = symmetry.variant_key(sid, frozenset(r.held))
-        v = variant_index.setdefault(vkey, len(variant_index))
-        variant_steps.setdefault(v, []).append(i + 1)
-        reach = tuple(f for f in ranked if f in r.ports)
-        if not reach:  # only the first brick may have none (all faces free and outside)
-            reach = tuple(f for f in ranked if f in r.held)
-        illumination = reach[0]
-        inlet = reach[1] if len(reach) > 1 else reach[0]
-        steps.append(Step(
-            index=i + 1, brick=names[b], position=positions[b],
-            cured_neighbours=tuple(CuredNeighbour(names[nb], positions[nb], f, f.opposite) for f, nb in r.cured),
-            held_faces=r.held, port_faces=PortFaces(inlet, illumination, reach),
-            canonical_key=symmetry.keys[sid], rotation=symmetry.canonical[sid][1], variant=v,
-            enclosed_held_faces=r.enclosed))
-    variants = tuple(FixatorVariant(v, key[0], key[1], tuple(variant_steps[v])) for key, v in variant_index.items())
-    notes = []
+    steps, variants = _steps(lattice, symmetry, removals, ranked, requirements)
+    notes: list[str] = []
     enclosed_steps = [s for s in steps if s.enclosed_held_faces]
     if enclosed_steps:
-        notes.append(f"{len(enclosed_steps)} step(s) hold rings on faces towards an enclosed cavity (e.g. step "
-                     f"{enclosed_steps[0].index}, brick '{enclosed_steps[0].brick}' "
-                     f"{' '.join(f.value for f in enclosed_steps[0].enclosed_held_faces)}): those fixator parts must "
-                     f"come out through the brick's ring openings")
+        raise AssemblyError([
+            f"step {s.index}: brick {who(lattice.placements[lattice.index[s.position]])} holds rings on "
+            f"{' '.join(f.value for f in s.enclosed_held_faces)} towards an enclosed cavity: that fixator part cannot be "
+            f"taken out after curing (open the cavity to the outside, or leave those faces without rings)"
+            for s in enclosed_steps], tuple(s.brick for s in enclosed_steps))
     keys = tuple(dict.fromkeys(s.canonical_key for s in steps))
     return Plan(steps=tuple(steps), rules=tuple(rules), fixator_variants=len(variants), variants=variants,
                 size=lattice.size, candidates=tuple(scored), notes=tuple(notes), canonical_keys=keys)

@@ -100,6 +100,11 @@ class RingGeometry:
     r: float
 
 
+def _point_key(point: Vector) -> tuple[float, float, float]:
+    """A point rounded so that the same ring centre reached by two exact routes compares equal (µm)."""
+    return tuple(round(c, 3) + 0.0 for c in point)  # type: ignore[return-value]
+
+
 class BrickSpec(BaseModel):
     """One LiquiBrick: a cube of side ``size`` centred on the origin, its rings, the model and the volume.
 
@@ -198,6 +203,21 @@ class BrickSpec(BaseModel):
         """The same brick carried by a cube rotation (or mirror); rings come out in canonical order."""
         rings = sorted((ring.rotated(rotation, self.size) for ring in self.rings), key=Ring.sort_key)
         return self.model_copy(update={"rings": tuple(rings)})
+
+    def ring_labels_rotated(self, rotation: CubeRotation) -> dict[str, str]:
+        """Each ring label of this brick and the label the same ring carries in ``self.rotated(rotation)``.
+
+            >>> spec = BrickSpec(size=80.0, volume=6e4, rings=[Ring(face="+x", r_in=20.0, r_out=25.0)])
+            >>> spec.ring_labels_rotated(CubeRotation.about_axis("z", 1))
+            {'+x#0': '+y#0'}
+        """
+        rotated = self.rotated(rotation)
+        new_labels = {(g.face, _point_key(g.center)): g.label for g in rotated.ring_geometries()}
+        result = {}
+        for g in self.ring_geometries():
+            key = (rotation.face(g.face), _point_key(rotation.apply(g.center)))
+            result[g.label] = new_labels[key]
+        return result
 
     def canonical(self) -> tuple[BrickSpec, CubeRotation]:
         """The representative of this brick's class under the 24 rotations, and the rotation reaching it.

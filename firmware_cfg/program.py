@@ -33,8 +33,11 @@ class BrickProcessInput:
     inflation_volume_mm3: float
     thickness_max_mm: float
     cure_distance_mm: float  # UV source at the brick centre -> farthest inner-surface point
-    membranes: tuple[str, ...]  # ring membranes to puncture, e.g. ("+x#0", "-x#0", ...)
+    membranes: tuple[str, ...]  # ring membranes to puncture, e.g. ("+x#0", "-x#0", ...): rings the fixator holds
     inflate: bool = True
+    inlet_ring: str = ""         # ring carrying the polymer inlet, e.g. "+x#0" (from the plan)
+    inflation_ring: str = ""     # ring carrying the inflation port
+    illumination_ring: str = ""  # ring the UV source enters through
 
 
 @dataclass(frozen=True)
@@ -285,13 +288,18 @@ def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessP
         start = len(pl.commands)
         pl.add("", f"==== step {index}: {brick.label} ====")
         pl.add("", f"liquifab:step {index} {brick.label}")
+        if brick.inlet_ring:
+            pl.add("", f"liquifab:ports inlet={brick.inlet_ring} inflation={brick.inflation_ring} "
+                       f"illumination={brick.illumination_ring}")
         pl.add("M400", "wait for the rig to be idle", kind="other")
-        pl.add("", "inject polymer through the ring inlet (Fig. 5b)")
+        pl.add("", f"inject polymer through the inlet on ring {brick.inlet_ring} (Fig. 5b)" if brick.inlet_ring
+               else "inject polymer through the ring inlet (Fig. 5b)")
         poly = pl.dispense(fw.polymer, brick.polymer_volume_mm3, "polymer")
         pl.wait(rig.process.inject_settle_s, "let the blob settle")
         infl = None
         if brick.inflate:
-            pl.add("", f"inflate with {rig.inflation.medium} to the solved cavity volume (Fig. 5c-d)")
+            through = f" through the port on ring {brick.inflation_ring}" if brick.inflation_ring else ""
+            pl.add("", f"inflate with {rig.inflation.medium}{through} to the solved cavity volume (Fig. 5c-d)")
             infl = pl.dispense(fw.inflation, brick.inflation_volume_mm3, "inflation")
             pl.wait(rig.process.inflate_settle_s, "let the body contact every ring")
         order = _puncture_order(brick.membranes)
@@ -306,7 +314,8 @@ def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessP
         relax = round(max(rig.process.relax_min_s, rig.process.relax_factor * tau), 2)
         pl.wait(relax, "relax to the constant-mean-curvature shape (Fig. 5f)")
         cure = _cure_plan(rig, brick)
-        pl.add("M0 Remove the illumination-port plug and insert the UV source", "operator step (Fig. 5g)",
+        port = f" on ring {brick.illumination_ring}" if brick.illumination_ring else ""
+        pl.add(f"M0 Remove the illumination-port plug{port} and insert the UV source", "operator step (Fig. 5g)",
                kind="operator")
         if cure.cooling:
             pl.add(f"M106 S{rig.cooling.power_s}", "cooler on: the medium cannot convect", kind="cool")

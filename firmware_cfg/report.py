@@ -95,6 +95,10 @@ def run_sheet(program: ProcessProgram) -> str:
     for s in program.steps:
         b, c = s.source, s.cure
         out += [f"## Step {s.index}: {b.label}", "", *_HEAD]
+        if b.inlet_ring:
+            out += [_row("inlet ring", b.inlet_ring, "-", "plan: ports.inlet"),
+                    _row("inflation ring", b.inflation_ring, "-", "plan: ports.inflation"),
+                    _row("illumination ring", b.illumination_ring, "-", "plan: ports.illumination")]
         out += _dispense_rows(s.polymer, "polymer", "rig.syringe", "solution: polymer volume")
         if s.inflation is not None:
             out += _dispense_rows(

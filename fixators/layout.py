@@ -140,7 +140,23 @@ def _resolve_label(field_name: str, label: str | None, held: list[RingGeometry],
     return label
 
 
-def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces=None) -> Layout:
+def port_ring_limits(printer: PrinterSettings, config: FixatorConfig) -> tuple[float, float]:
+    """The least ``r_in`` of a ring the UV source passes through and the least width (``r_out − r_in``) of a ring
+    that fits the inlet channel, mm — the rules :func:`plan_layout` enforces, for planners that choose ports.
+
+        >>> port_ring_limits(PrinterConfig().settings(), FixatorConfig())   # doctest: +SKIP
+        (..., ...)
+    """
+    knife_a = KNIFE_HEIGHT_MM * math.tan(math.radians(KNIFE_ANGLE_DEG))
+    min_r_in = config.uv_source_diameter_mm / 2.0 + printer.clearance_mm
+    min_width = config.inlet_channel_diameter_mm + 2 * printer.min_wall_mm + 2 * knife_a
+    return min_r_in, min_width
+
+
+def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces=None,
+                against_cured=()) -> Layout:
+    """Dimensions and port assignment of one fixator. ``held_faces``: faces whose rings it holds (default: every
+    face with rings); ``against_cured``: faces touching a cured brick, where it has no part at all."""
     if spec.model != "shell":
         raise FixatorError("fixator: the fixator holds shell-model rings (r_in, r_out); this brick uses the sheet model")
     geos = list(spec.ring_geometries())
@@ -156,6 +172,10 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
         held = tuple(f for f in Face if f in held)
     if not held:
         raise FixatorError("fixator.held_faces: at least one face with rings must be held")
+    against = tuple(Face(f) for f in against_cured)
+    if set(held) & set(against):
+        raise FixatorError(f"fixator.held_faces: {' '.join(f.value for f in held if f in against)} is against a cured "
+                           f"brick: the cured ring is the boundary there, the fixator cannot hold it")
     held_geos = [g for g in geos if g.face in held]
     fastener = fastener_table()[config.fastener]
     oring = oring_table()[config.oring_cord_mm]
@@ -270,8 +290,9 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
             plug=("sealing+inflation" if g.label == illum == infl else "sealing" if g.label == illum
                   else "inflation" if g.label == infl else None)))
 
-    # Panels: every face except those whose rings are not held (a cured neighbour sits there).
-    panel_faces = tuple(face for face in Face if face in held or not spec.rings_on(face))
+    # Panels: every free face (held, or bare); none where a cured neighbour sits or a ring is not held.
+    panel_faces = tuple(face for face in Face
+                        if face not in against and (face in held or not spec.rings_on(face)))
     joints = []
     for i, fa in enumerate(panel_faces):
         for fb in panel_faces[i + 1:]:

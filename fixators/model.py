@@ -19,6 +19,9 @@ class FixatorPart:
     mesh: Any
     role: str = ""
     ring: str | None = None
+    face: Any = None
+    """The :class:`bricks.Face` the part sits on (a panel's face, a ring's face); it leaves along that face's
+    outward normal after curing. None for reference bodies."""
 
 
 @dataclass(frozen=True)

@@ -136,8 +136,20 @@ def _check(file: Path, all_errors: bool) -> None:
         for message in error.messages:
             _fail(f"error: {error.source}: {message}")
         raise typer.Exit(EXIT_USER_ERROR) from None
+    from liquifab.planning import check_project
+
+    habitat, problems = check_project(project)
+    if problems:
+        for message in problems if all_errors or len(problems) > 1 else problems[:1]:
+            for line in str(message).splitlines():
+                _fail(f"error: {file}: {line}")
+        raise typer.Exit(EXIT_USER_ERROR)
     console = Console()
     console.print(summary_table(project))
+    if habitat is not None and habitat.is_assembly:
+        plan = habitat.plan
+        console.print(f"plan: {len(plan.steps)} steps, {plan.fixator_variants} fixator variant(s); first brick "
+                      f"{plan.steps[0].brick}", highlight=False)
     distinct = len(project.distinct_specs())
     tables = [name for name in ("solver", "printer", "fixator", "rig", "assembly") if name in project.raw]
     console.print(f"{distinct} distinct brick shape(s) up to rotation; tables: {', '.join(tables) or 'none'} "

@@ -138,15 +138,29 @@ def test_block_3x3x3_centre_stays_buildable():
     assert any("fewest fixator variants" in r for r in plan.rules)
 
 
-@pytest.mark.parametrize("layout", ["line", "grid", "shell", "slab"])
+@pytest.mark.parametrize("layout", ["line", "grid", "slab"])
 def test_every_step_valid(layout):
     ref = reference()
     placements = {"line": lambda: assembly.line(ref, 6, axis="z"),
                   "grid": lambda: assembly.grid(ref, 4, 3, 3),
-                  "shell": lambda: assembly.hollow_shell(ref, 4, 4, 4),
                   "slab": lambda: assembly.grid(ref, 5, 5, 1)}[layout]()
     plan = assembly.plan(placements)
     validate_plan(plan, placements)
+    for step in plan.steps:
+        faces = {Face(label.split("#")[0]) for label in step.ports.to_dict().values()}
+        assert faces <= set(step.held_faces) and not faces & set(step.against_cured)
+        occupied = {s.position for s in plan.steps[:step.index - 1]}
+        touching = {f for f in Face if tuple(step.position[i] + int(f.normal[i]) for i in range(3)) in occupied}
+        assert set(step.against_cured) == touching
+
+
+def test_closed_room_with_inner_rings_is_refused():
+    """A hollow shell of reference bricks: the last brick must hold a ring towards the closed cavity, and that
+    fixator part could never be taken out (issue 11: 87–103 mm panels through a 40 mm ring opening)."""
+    with pytest.raises(AssemblyError) as info:
+        assembly.plan(assembly.hollow_shell(reference(), 4, 4, 4))
+    assert "towards an enclosed cavity" in str(info.value) and "cannot be taken out" in str(info.value)
+    assert len(info.value.bricks) == 1
 
 
 def _random_polycube(rng: random.Random, n: int) -> list[tuple[int, int, int]]:
@@ -209,13 +223,14 @@ def test_unbuildable_enclosure_is_rejected_with_names():
     assert "no build order" in text and "enclosed" in text
     assert info.value.bricks and all(name in {p.name for p in placements} for name in info.value.bricks)
     assert f"'{info.value.bricks[0]}'" in text
-    # the same shell with one outward ring can be finished through it
+    # with one outward ring an order exists, but the last brick still holds a ring towards the closed cavity:
+    # that fixator part could not be taken out, so the plan is refused with the step named
     fixed = list(placements)
     corner = fixed[0]
     fixed[0] = Placement(corner.name, corner.position,
                          reference(faces=tuple(f.value for f in corner.spec.faces_with_rings) + ("-z",)))
-    plan = assembly.plan(fixed)
-    validate_plan(plan, fixed)
+    with pytest.raises(AssemblyError, match="towards an enclosed cavity"):
+        assembly.plan(fixed)
 
 
 def test_plan_is_deterministic_and_order_independent():

@@ -8,9 +8,12 @@ is complete but failed (e.g. a solve that did not converge) returns ``ok=False``
 are still written and marked failed in the summary, stages that require it are not run, and the command
 exits with 1. ``build`` skips (``skipped=True``, exit 0) a stage whose requirement is not in this version.
 
-Stages share ``context.cache`` (e.g. solutions keyed by canonical spec) and can read the reports of the
-stages before them in ``context.reports``. Modules are imported only when needed; a module that does not
-exist yet is skipped, an error inside an existing module is not hidden.
+Stages hand each other typed results on the :class:`Context`: ``solutions`` (solve), ``habitat`` (plan: the
+placed bricks and their :class:`assembly.Plan`), ``fixators`` (fixator, one per variant), and can read the
+reports of the stages before them in ``context.reports``. The plan is the one source of per-step facts (held
+faces, ports, placement): the fixator and rig stages read them from ``context.habitat``, never decide them.
+Modules are imported only when needed; a module that does not exist yet is skipped, an error inside an
+existing module is not hidden.
 """
 
 from __future__ import annotations
@@ -20,14 +23,21 @@ import importlib.util
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from assembly.cache import SolutionCache
+    from fixators.model import Fixator
+    from liquifab.planning import Habitat
+    from liquifab.project import Project
+    from solver.result import SolveResult
 
 __all__ = [
     "STAGE_HELP", "STAGE_ORDER", "Context", "Stage", "StageError", "StageReport", "available_stages",
     "existing_stage_names", "load_stage", "missing_requirements", "resolve", "run_stages",
 ]
 
-STAGE_ORDER: tuple[str, ...] = ("solve", "fixator", "plan", "rig", "report")
+STAGE_ORDER: tuple[str, ...] = ("solve", "plan", "fixator", "rig", "report")
 """Every stage name this version knows, in build order."""
 
 STAGE_HELP: dict[str, str] = {
@@ -58,15 +68,23 @@ class StageReport:
 
 @dataclass
 class Context:
-    """Everything a stage gets. ``out_dir`` is the staging folder: write there, nowhere else."""
+    """Everything a stage gets. ``out_dir`` is the staging folder: write there, nowhere else.
 
-    project: Any
+    The typed results of earlier stages: ``solutions`` (``{project brick name: SolveResult}`` in each brick's own
+    frame) and ``solution_cache`` (one solve per canonical brick) from solve; ``habitat`` (placements and plan)
+    from plan; ``fixators`` (``{variant name: Fixator}`` in the variant's frame) from fixator.
+    """
+
+    project: Project
     out_dir: Path
     console: Any
-    cache: dict = field(default_factory=dict)
     debug: bool = False
     options: dict = field(default_factory=dict)
     reports: dict[str, StageReport] = field(default_factory=dict)
+    solutions: dict[str, SolveResult] = field(default_factory=dict)
+    solution_cache: SolutionCache | None = None
+    habitat: Habitat | None = None
+    fixators: dict[str, Fixator] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

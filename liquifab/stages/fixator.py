@@ -1,42 +1,56 @@
-"""Stage ``fixator``: the fixture hardware of every brick (STEP, STL/3MF per printed part, BOM, checks)."""
+"""Stage ``fixator``: the fixture hardware, one fixator per variant of the plan, placed and checked per step.
+
+Everything per step comes from the plan (``context.habitat``): the faces a fixator holds, the faces against cured
+bricks (no part there), the port rings. A lone brick's fixator is written at the top of the output folder, in
+the brick's frame. An assembly writes
+
+* ``fixators/v<k>/`` — one fixator per variant, in the variant's frame (the canonical brick's): fixator.step, STL
+  and 3MF per printed part, bom.csv, bom.md, fixator.json;
+* ``steps/<NN>-<brick>/placement.json`` — which variant the step uses, every part with its file and its
+  ``world_transform`` (4×4, mm: part file → habitat frame), the direction it leaves in, and the step's collision
+  and removal checks against the bricks cured before it;
+* ``fixators/habitat-bom.csv`` and ``.md`` — what to print for the whole habitat.
+"""
 
 from __future__ import annotations
+
+import csv
+import io
+import json
+
+import numpy as np
 
 from liquifab.stages import STAGE_HELP, Context, Stage, StageError, StageReport
 
 
-def run(context: Context) -> StageReport:
+def _variant_config(config, ports):
+    return config.model_copy(update={"inlet_ring": ports.inlet, "illumination_ring": ports.illumination,
+                                     "inflation_ring": ports.inflation})
+
+
+def _build(context: Context, label: str, spec, solution, held, against, ports):
     import fixators
     from fixators import FixatorConfig, FixatorError, PrinterConfig
 
-    project = context.project
-    printer = getattr(project, "printer", None) or PrinterConfig()
-    config = getattr(project, "fixator", None) or FixatorConfig()
-    solutions = context.cache.get("solutions") or {}
-    bricks = tuple(project.bricks)
-    files: list[str] = []
-    summary: dict[str, object] = {}
-    problems: list[str] = []
-    for placed in bricks:
-        liquid = solutions.get(placed.name)
-        if liquid is None:
-            raise StageError(f"fixator: no solved liquid body for brick {placed.name!r} (run the solve stage first)")
-        try:
-            fixator = fixators.build_fixator(placed.spec, liquid, printer, config)
-        except FixatorError as error:
-            prefix = f"bricks[{placed.name}]." if len(bricks) > 1 else ""
-            message = str(error)
-            raise StageError(message if message.startswith("fixator") else f"{prefix}{message}") from error
-        directory = context.out_dir if len(bricks) == 1 else context.out_dir / "fixators" / placed.name
-        for path in fixators.write_outputs(directory, fixator):
-            files.append(str(path.relative_to(context.out_dir)))
-        checks = fixator.checks
-        key = "" if len(bricks) == 1 else f"{placed.name} "
-        summary[f"{key}printed parts"] = len(fixator.printed_parts)
-        summary[f"{key}clearance min (mm)"] = round(checks.clearance_min_mm, 2)
-        summary[f"{key}wall min (mm)"] = round(min(checks.wall_min_mm.values()), 2)
-        summary[f"{key}ports"] = ", ".join(f"{k} {v}" for k, v in fixator.ports.items())
-        problems += [f"{placed.name}: {p}" if key else p for p in checks.problems]
+    printer = context.project.printer or PrinterConfig()
+    config = _variant_config(context.project.fixator or FixatorConfig(), ports)
+    try:
+        return fixators.build_fixator(spec, solution, printer, config, held_faces=held, against_cured=against)
+    except FixatorError as error:
+        message = str(error)
+        raise StageError(f"{label}{message}" if label else message) from error
+
+
+def _summarise(fixator, key: str, summary: dict, problems: list[str]) -> None:
+    checks = fixator.checks
+    summary[f"{key}printed parts"] = len(fixator.printed_parts)
+    summary[f"{key}clearance min (mm)"] = round(checks.clearance_min_mm, 2)
+    summary[f"{key}wall min (mm)"] = round(min(checks.wall_min_mm.values()), 2)
+    summary[f"{key}ports"] = ", ".join(f"{k} {v}" for k, v in fixator.ports.items())
+    problems += [f"{key.strip()}: {p}" if key else p for p in checks.problems]
+
+
+def _report(files: list[str], summary: dict, problems: list[str]) -> StageReport:
     summary["problems"] = len(problems)
     if problems:
         return StageReport(files=tuple(files), summary=summary, ok=False,
@@ -44,5 +58,151 @@ def run(context: Context) -> StageReport:
     return StageReport(files=tuple(files), summary=summary)
 
 
+def _canonical_solution(context: Context, spec):
+    if context.solution_cache is not None:
+        return context.solution_cache.get(spec)
+    raise StageError("fixator: no solved liquid bodies (run the solve stage first)")
+
+
+def run(context: Context) -> StageReport:
+    import fixators
+
+    habitat = context.habitat
+    if habitat is None:
+        raise StageError("fixator: no plan (run the plan stage first)")
+    files: list[str] = []
+    summary: dict[str, object] = {}
+    problems: list[str] = []
+    if not habitat.is_assembly:
+        (brick,) = context.project.bricks
+        (step,) = habitat.plan.steps
+        liquid = context.solutions.get(brick.name)
+        if liquid is None:
+            raise StageError(f"fixator: no solved liquid body for brick {brick.name!r} (run the solve stage first)")
+        fixator = _build(context, "", brick.spec, liquid, step.held_faces, step.against_cured, step.ports)
+        context.fixators[habitat.plan.variants[0].name] = fixator
+        files += [str(p.relative_to(context.out_dir)) for p in fixators.write_outputs(context.out_dir, fixator)]
+        _summarise(fixator, "", summary, problems)
+        return _report(files, summary, problems)
+
+    plan = habitat.plan
+    canonical_specs = {}
+    for step in plan.steps:
+        canonical_specs.setdefault(step.canonical_key, habitat.placement(step.brick).spec.canonical()[0])
+    for variant in plan.variants:
+        spec = canonical_specs[variant.canonical_key]
+        fixator = _build(context, f"fixator variant {variant.name} (steps {', '.join(map(str, variant.steps[:8]))}): ",
+                         spec, _canonical_solution(context, spec), variant.held_faces, variant.against_cured,
+                         variant.ports)
+        context.fixators[variant.name] = fixator
+        files += [str(p.relative_to(context.out_dir))
+                  for p in fixators.write_outputs(context.out_dir / "fixators" / variant.name, fixator)]
+        _summarise(fixator, f"{variant.name} ", summary, problems)
+    report = _collisions(context, canonical_specs)
+    files += _write_placements(context, report)
+    files += _write_habitat_bom(context)
+    summary["collision and removal check"] = report.message
+    problems += report.errors()
+    return _report(files, summary, problems)
+
+
+def _collisions(context: Context, canonical_specs: dict):
+    """Every step's parts against the bricks cured before it: in place and on the way out."""
+    from assembly.collisions import PartShape, check_steps
+    from rich.progress import Progress
+
+    habitat = context.habitat
+    plan = habitat.plan
+    parts = {}
+    for variant in plan.variants:
+        fixator = context.fixators[variant.name]
+        parts[variant.index] = [PartShape(p.name, np.asarray(p.mesh.vertices), np.asarray(p.mesh.faces), p.face)
+                                for p in fixator.printed_parts]
+    bodies = {}
+    for key, spec in canonical_specs.items():
+        solution = _canonical_solution(context, spec)
+        bodies[key] = (np.asarray(solution.vertices), solution.liquid_faces)
+    config = context.project.assembly
+    tolerance = config.collision_tolerance_mm3 if config is not None else 1e-3
+    with Progress(console=context.console, transient=True) as progress:
+        task = progress.add_task("check steps against cured bricks", total=len(plan.steps))
+        return check_steps(plan, parts, bodies, tolerance_mm3=tolerance,
+                           progress=lambda done, total: progress.update(task, completed=done))
+
+
+def _placement(context: Context, step, collision) -> dict:
+    from assembly.outputs import step_folder, world_transform
+
+    plan = context.habitat.plan
+    variant = plan.variants[step.variant]
+    fixator = context.fixators[variant.name]
+    to_brick = step.to_variant.inverse()
+    to_variant_labels = context.habitat.placement(step.brick).spec.ring_labels_rotated(step.to_variant)
+    labels = {v: b for b, v in to_variant_labels.items()}  # variant-frame ring label -> the brick's own label
+    transform = world_transform(step.position, plan.size, np.array(to_brick.matrix, float))
+    parts = []
+    for part in fixator.printed_parts:
+        parts.append({"name": part.name, "file": f"fixators/{variant.name}/{part.name}.stl",
+                      "file_3mf": f"fixators/{variant.name}/{part.name}.3mf", "role": part.role,
+                      "face": to_brick.face(part.face).value, "ring": labels[part.ring] if part.ring else None,
+                      "world_transform": transform,
+                      "removal_direction": [int(c) for c in to_brick.apply(part.face.normal)]})
+    return {"step": step.index, "brick": step.brick, "position": list(step.position), "size_mm": plan.size,
+            "folder": step_folder(step, len(plan.steps)), "variant": variant.name,
+            "variant_folder": f"fixators/{variant.name}",
+            "variant_to_brick": [list(r) for r in to_brick.matrix], "world_transform": transform,
+            "held_faces": [f.value for f in step.held_faces], "against_cured": [f.value for f in step.against_cured],
+            "ports": step.ports.to_dict(), "parts": parts, "checks": collision.to_dict()}
+
+
+def _write_placements(context: Context, report) -> list[str]:
+    from assembly.outputs import step_folder
+
+    plan = context.habitat.plan
+    files = []
+    for step, collision in zip(plan.steps, report.steps, strict=True):
+        folder = context.out_dir / step_folder(step, len(plan.steps))
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / "placement.json"
+        path.write_text(json.dumps(_placement(context, step, collision), indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        files.append(str(path.relative_to(context.out_dir)))
+    return files
+
+
+def _write_habitat_bom(context: Context) -> list[str]:
+    """What the fab shop prints for the whole habitat: each variant once (reused by its steps), part by part."""
+    plan = context.habitat.plan
+    rows = []
+    for variant in plan.variants:
+        fixator = context.fixators[variant.name]
+        for part in fixator.printed_parts:
+            rows.append({"variant": variant.name, "part": part.name, "file": f"fixators/{variant.name}/{part.name}.stl",
+                         "print_quantity": 1, "used_in_steps": len(variant.steps),
+                         "steps": " ".join(map(str, variant.steps))})
+        for row in fixator.bom:
+            if row.kind != "printed":
+                rows.append({"variant": variant.name, "part": row.part, "file": "", "print_quantity": 0,
+                             "used_in_steps": len(variant.steps), "steps": f"{row.kind}: {row.quantity} per fixator"})
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    folder = context.out_dir / "fixators"
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "habitat-bom.csv").write_text(buffer.getvalue(), encoding="utf-8")
+    printed = [r for r in rows if r["print_quantity"]]
+    lines = ["# Habitat bill of materials", "",
+             f"{len(plan.steps)} steps use {len(plan.variants)} fixator variants. Print each variant once and reuse it "
+             f"for its steps (demold, clean, reassemble): {len(printed)} printed parts in all.", "",
+             "| variant | steps using it | printed parts | other items per fixator |", "|---|---:|---|---|"]
+    for variant in plan.variants:
+        fixator = context.fixators[variant.name]
+        others = "; ".join(f"{r.quantity} × {r.part}" for r in fixator.bom if r.kind != "printed")
+        lines.append(f"| {variant.name} | {len(variant.steps)} | {', '.join(p.name for p in fixator.printed_parts)} | "
+                     f"{others} |")
+    (folder / "habitat-bom.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return ["fixators/habitat-bom.csv", "fixators/habitat-bom.md"]
+
+
 STAGE = Stage(name="fixator", help=STAGE_HELP.get("fixator", "Design the fixator hardware for every brick."),
-              requires=("solve",), run=run)
+              requires=("solve", "plan"), run=run)

@@ -75,7 +75,7 @@ def run(context: Context) -> StageReport:
 
     project = context.project
     out = context.out_dir
-    solutions = context.cache.get("solutions") or {}
+    solutions = context.solutions
     if not solutions:
         raise StageError("report: no solved liquid body (run the solve stage first)")
     started = time.perf_counter()
@@ -112,7 +112,7 @@ def run(context: Context) -> StageReport:
     if fixator_report is not None and fixator_report.files:
         checks += _fixator_checks(out, fixator_report.files)
         first = distinct[0]
-        prefix = "" if not several else f"fixators/{first.name}/"
+        prefix = "" if not several else f"fixators/{next(iter(context.fixators), 'v0')}/"
         stls = [out / f for f in fixator_report.files if f.endswith(".stl") and f.startswith(prefix)
                 and (several or "/" not in f) and Path(f).name != "solution.stl"]
         if stls:

@@ -9,18 +9,24 @@ from __future__ import annotations
 from liquifab.stages import Context, Stage, StageError, StageReport
 
 
-def process_input(label: str, spec, solution):
-    """What the rig needs from one solved brick: volumes, the thickest wall, the cure distance, membranes."""
+def process_input(label: str, spec, solution, step=None):
+    """What the rig needs from one solved brick at its plan step: volumes, the thickest wall, the cure distance,
+    the port rings and the membranes to puncture (rings on held faces only: a ring against a cured brick is
+    never injected, inflated or punctured)."""
     from firmware_cfg import BrickProcessInput
     from liquifab.solving import cure_distance
 
     if solution.inflation_volume is None or solution.thickness_max is None:
         raise StageError(f"{label}: the rig program needs a shell-model solution (inflation cavity and wall thickness)")
+    held = set(step.held_faces) if step is not None else None
+    membranes = tuple(g.label for g in spec.ring_geometries() if held is None or g.face in held)
+    ports = step.ports if step is not None else None
     return BrickProcessInput(label=label, polymer_volume_mm3=float(solution.volume),
                              inflation_volume_mm3=float(solution.inflation_volume),
                              thickness_max_mm=float(solution.thickness_max),
-                             cure_distance_mm=cure_distance(solution),
-                             membranes=tuple(g.label for g in spec.ring_geometries()))
+                             cure_distance_mm=cure_distance(solution), membranes=membranes,
+                             inlet_ring=ports.inlet if ports else "", inflation_ring=ports.inflation if ports else "",
+                             illumination_ring=ports.illumination if ports else "")
 
 
 def run(context: Context) -> StageReport:
@@ -28,22 +34,24 @@ def run(context: Context) -> StageReport:
 
     project = context.project
     rig = project.rig or RigConfig()
-    solutions = context.cache.get("solutions") or {}
-    planned = context.cache.get("plan")
+    habitat = context.habitat
+    if habitat is None:
+        raise StageError("rig: no plan (run the plan stage first)")
+    if any(p.spec.model != "shell" for p in habitat.placements):
+        return StageReport(summary={"skipped": "sheet model: no process program"}, skipped=True,
+                           message="skipped: the sheet model is a design view, not a process")
     steps = []
-    if planned is not None:
-        plan, placements, plan_solutions = planned
-        by_name = {p.name: p for p in placements}
-        for step in plan.steps:
-            placement = by_name[step.brick]
-            steps.append(process_input(f"step {step.index}: {step.brick} {tuple(step.position)}", placement.spec,
-                                       plan_solutions[step.brick]))
-    else:
-        for brick in project.bricks:
-            if brick.spec.model != "shell":
-                return StageReport(summary={"skipped": "sheet model: no process program"}, skipped=True,
-                                   message="skipped: the sheet model is a design view, not a process")
-            steps.append(process_input(brick.name, brick.spec, solutions[brick.name]))
+    for step in habitat.plan.steps:
+        placement = habitat.placement(step.brick)
+        if habitat.is_assembly:
+            label = f"step {step.index}: {step.brick} {tuple(step.position)}"
+            solution = context.solution_cache.get(placement.spec) if context.solution_cache else None
+        else:
+            label = step.brick
+            solution = context.solutions.get(step.brick)
+        if solution is None:
+            raise StageError(f"rig: no solved liquid body for brick {step.brick!r} (run the solve stage first)")
+        steps.append(process_input(label, placement.spec, solution, step))
     try:
         paths = write_outputs(context.out_dir, rig, steps)
     except RigError as error:
@@ -54,4 +62,4 @@ def run(context: Context) -> StageReport:
 
 
 STAGE = Stage(name="rig", help="Write the rig's firmware settings and process program (rig.gcode, rig.md).",
-              requires=("solve",), run=run)
+              requires=("solve", "plan"), run=run)

@@ -1,8 +1,8 @@
 """The ``solve`` stage: the liquid body of every distinct brick, solved once and rotated into place.
 
 Writes ``solution.json``, ``solution.ply`` and ``solution.stl`` (a single brick) or the same under
-``solutions/<brick>/`` (several bricks), and leaves ``context.cache["solutions"]`` as
-``{brick name: SolveResult}`` in each brick's own frame for the later stages.
+``solutions/<brick>/`` (several bricks), and leaves ``context.solutions`` as ``{brick name: SolveResult}`` in
+each brick's own frame, and ``context.solution_cache`` (one solve per canonical brick), for the later stages.
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ def run(context: Context) -> StageReport:
             except SolveError as error:
                 raise StageError(f"{name}: {error}") from error
 
-    cache = context.cache.get("solution_cache") or SolutionCache(solve_one)
-    context.cache["solution_cache"] = cache
+    cache = context.solution_cache or SolutionCache(solve_one)
+    context.solution_cache = cache
     solutions = {}
     files = []
     summary = {}
@@ -68,7 +68,7 @@ def run(context: Context) -> StageReport:
             summary[prefix + key] = numbers[key]
         summary[prefix + "cure_distance_mm"] = cure_distance(result)
     summary["distinct_solves"] = cache.solves
-    context.cache["solutions"] = solutions
+    context.solutions = solutions
     return StageReport(files=tuple(files), summary=summary)
 
 

@@ -1,0 +1,148 @@
+"""The project's build plan: every brick placed, ordered, with its held faces and port rings.
+
+The plan is the one source of every per-step fact (``DESIGN.md`` §4): the fixator stage builds one fixator per
+variant from it, the rig stage reads its ports, ``liquifab check`` runs it on the specs alone. A single-brick
+project has a one-step plan (every ring face held), so both paths run the same code.
+
+    >>> habitat = plan_project(load_project("examples/small-assembly.toml"))
+    >>> [(s.brick, s.ports.inlet) for s in habitat.plan.steps]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from assembly import AssemblyConfig, AssemblyError, Plan
+from assembly.planner import PortRequirements, Ports
+from bricks import BrickSpec
+from liquifab.project import Project
+
+PORT_OVERRIDES = ("inlet_ring", "illumination_ring", "inflation_ring")
+"""``[fixator]`` keys that name port rings: honoured for a single brick; an assembly's plan chooses per step."""
+
+
+@dataclass(frozen=True)
+class Placement:
+    """A brick of the habitat: its name, lattice position and specification (in habitat axes)."""
+
+    name: str
+    position: tuple[int, int, int]
+    spec: BrickSpec
+
+
+@dataclass(frozen=True)
+class Habitat:
+    """The placed bricks and their plan. ``is_assembly`` is False for a lone ``[brick]``."""
+
+    plan: Plan
+    placements: tuple[Placement, ...]
+    is_assembly: bool
+
+    def placement(self, name: str) -> Placement:
+        for p in self.placements:
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+
+def is_assembly(project: Project) -> bool:
+    """True when the project describes several bricks (``[[bricks]]`` or a generated ``[assembly]`` layout)."""
+    config = project.assembly or AssemblyConfig()
+    return config.layout != "explicit" or len(project.bricks) > 1 or "bricks" in (project.raw or {})
+
+
+def placements_of(project: Project) -> tuple[Placement, ...]:
+    """The bricks as placed: the ``[[bricks]]`` themselves, or the layout ``[assembly]`` generates from them."""
+    import assembly
+
+    config = project.assembly or AssemblyConfig()
+    if config.layout == "explicit":
+        return tuple(Placement(b.name, tuple(b.position), b.spec) for b in project.bricks)
+    generated = assembly.generate(config, {b.name: b.spec for b in project.bricks})
+    return tuple(Placement(p.name, tuple(p.position), p.spec) for p in generated)
+
+
+def port_requirements(project: Project) -> PortRequirements:
+    """What a port ring must offer, from the ``[printer]`` and ``[fixator]`` settings (UV source, inlet channel)."""
+    from fixators import FixatorConfig, PrinterConfig
+    from fixators.layout import port_ring_limits
+
+    printer = (project.printer or PrinterConfig()).settings()
+    min_r_in, min_width = port_ring_limits(printer, project.fixator or FixatorConfig())
+    return PortRequirements(illumination_min_r_in=min_r_in, inlet_min_width=min_width)
+
+
+def plan_project(project: Project) -> Habitat:
+    """Place, check and order every brick (no solve needed). Raises :class:`AssemblyError` with one problem per
+    line: mismatched shared rings, sizes, disconnected layouts, no possible order, enclosed held faces, rings
+    too small for the ports."""
+    import assembly
+
+    config = project.assembly or AssemblyConfig()
+    several = is_assembly(project)
+    fixator = project.fixator
+    overrides = {key: getattr(fixator, key) for key in PORT_OVERRIDES if fixator is not None and getattr(fixator, key)}
+    if several and overrides:
+        raise AssemblyError([f"fixator.{key}: names a ring of one brick; in an assembly the plan chooses the port rings "
+                             f"of every step (set [assembly.ports] order instead)" for key in overrides])
+    placements = placements_of(project)
+    requirements = port_requirements(project) if all(p.spec.model == "shell" for p in placements) else PortRequirements()
+    plan = assembly.plan(placements, ports=config.ports, tolerance_mm=config.tolerance_mm,
+                         first_brick=config.first_brick, requirements=requirements)
+    if not several:
+        plan = _own_frame(plan, overrides)
+    return Habitat(plan=plan, placements=placements, is_assembly=several)
+
+
+def _own_frame(plan: Plan, overrides: dict[str, str]) -> Plan:
+    """A lone brick's plan in the brick's own frame (its fixator is built there, its files sit at the top of the
+    output folder), with the ``[fixator]`` port rings the user named (checked by the fixator layout)."""
+    import dataclasses
+
+    from bricks.rotations import IDENTITY
+
+    (step,) = plan.steps
+    ports = step.ports
+    assert ports is not None
+    chosen = Ports(inlet=overrides.get("inlet_ring", ports.inlet),
+                   inflation=overrides.get("inflation_ring", ports.inflation),
+                   illumination=overrides.get("illumination_ring", ports.illumination))
+    step = dataclasses.replace(step, ports=chosen, to_variant=IDENTITY)
+    (variant,) = plan.variants
+    variant = dataclasses.replace(variant, held_faces=step.held_faces, against_cured=step.against_cured, ports=chosen)
+    return dataclasses.replace(plan, steps=(step,), variants=(variant,))
+
+
+def check_project(project: Project) -> tuple[Habitat | None, list[str]]:
+    """Everything that can be known without a solve, in seconds: the plan (shared rings, sizes, connectivity,
+    order, enclosed held faces, port rings) and every fixator variant's layout (rings too close to an edge for
+    the screws, ports that do not fit). Returns the habitat (None if it cannot be planned) and one line per
+    problem."""
+    from fixators import FixatorConfig, FixatorError, PrinterConfig
+    from fixators.layout import plan_layout
+
+    try:
+        habitat = plan_project(project)
+    except AssemblyError as error:
+        return None, [f"assembly: {p}" for p in error.problems]
+    if any(p.spec.model != "shell" for p in habitat.placements):
+        return habitat, []
+    printer = (project.printer or PrinterConfig()).settings()
+    config = project.fixator or FixatorConfig()
+    problems = []
+    plan = habitat.plan
+    for variant in plan.variants:
+        first = plan.steps[variant.steps[0] - 1]
+        spec = habitat.placement(first.brick).spec
+        if habitat.is_assembly:
+            spec = spec.canonical()[0]
+        ports = variant.ports
+        variant_config = config.model_copy(update={"inlet_ring": ports.inlet, "illumination_ring": ports.illumination,
+                                                   "inflation_ring": ports.inflation})
+        try:
+            plan_layout(spec, printer, variant_config, variant.held_faces, variant.against_cured)
+        except FixatorError as error:
+            where = f"fixator variant {variant.name} (steps {', '.join(map(str, variant.steps[:8]))}): " \
+                if habitat.is_assembly else ""
+            problems.append(f"{where}{error}")
+    return habitat, problems
