@@ -15,12 +15,12 @@ from assembly.compat import Lattice, check_compatibility
 from assembly.config import AssemblyConfig, BrickTypeRef, PortPreferences
 from assembly.errors import AssemblyError
 from assembly.layout import Placement, generate, grid, hollow_shell, line, rotation_from_quarter_turns
-from assembly.planner import CuredNeighbour, FixatorVariant, Plan, PortFaces, Step, plan
+from assembly.planner import CuredNeighbour, FixatorVariant, Plan, PortFaces, PortRequirements, Ports, Step, plan
 
 
-def check_step_collisions(*args, **kwargs):
-    """See :func:`assembly.collisions.check_step_collisions`."""
-    from assembly.collisions import check_step_collisions as run
+def check_steps(*args, **kwargs):
+    """See :func:`assembly.collisions.check_steps` (every step's fixator against the cured bricks)."""
+    from assembly.collisions import check_steps as run
 
     return run(*args, **kwargs)
 
@@ -34,7 +34,8 @@ def write_outputs(*args, **kwargs):
 
 __all__ = [
     "AssemblyConfig", "AssemblyError", "BrickTypeRef", "CuredNeighbour", "FixatorVariant", "Lattice", "Placement",
-    "Plan", "PortFaces", "PortPreferences", "SolutionCache", "Step", "check_compatibility", "check_step_collisions",
+    "Plan", "PortFaces", "PortPreferences", "PortRequirements", "Ports", "SolutionCache", "Step", "check_compatibility",
+    "check_steps",
     "generate", "grid", "hollow_shell", "line", "plan", "rotate_solution", "rotation_from_quarter_turns",
     "write_outputs",
 ]

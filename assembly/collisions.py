@@ -246,8 +246,10 @@ def _check_step(step, shapes: _Shapes, cured: dict, static_cache: dict, sweep_ca
             other = cured.get(tuple(int(c) for c in p + to_brick @ offset))
             if other is None:
                 continue
-            volume = _cached(static_cache, (step.variant, k, other.canonical_key, _orient(S, other), tuple(offset)),
-                             lambda o=other, off=offset: _against(shapes, solid, lo, hi, o, S, off))
+            key = (step.variant, k, other.canonical_key, _orient(S, other), tuple(offset))
+            if key not in static_cache:
+                static_cache[key] = _against(shapes, solid, lo, hi, other, S, offset)
+            volume = static_cache[key]
             if volume is None:
                 problems.append(f"body of '{other.brick}' is not a closed manifold mesh (not checked)")
                 continue
@@ -265,8 +267,10 @@ def _check_step(step, shapes: _Shapes, cured: dict, static_cache: dict, sweep_ca
                 if other is None:
                     continue
                 shifted = side + min(t, 1) * d
-                volume = _cached(sweep_cache, (step.variant, k, other.canonical_key, _orient(S, other), tuple(shifted)),
-                                 lambda o=other, off=shifted: _against(shapes, sweep, sweep_lo, sweep_hi, o, S, off))
+                key = (step.variant, k, other.canonical_key, _orient(S, other), tuple(shifted))
+                if key not in sweep_cache:
+                    sweep_cache[key] = _against(shapes, sweep, sweep_lo, sweep_hi, other, S, shifted)
+                volume = sweep_cache[key]
                 if volume is None:
                     continue
                 tested.add(other.brick)
@@ -310,9 +314,3 @@ def _against(shapes: _Shapes, solid, lo, hi, other, S: np.ndarray, offset: np.nd
     if body is None:
         return None
     return _overlap_volume(solid, lo, hi, *body, np.asarray(offset, float) * shapes.size)
-
-
-def _cached(cache: dict, key: tuple, compute: Callable[[], float | None]) -> float | None:
-    if key not in cache:
-        cache[key] = compute()
-    return cache[key]

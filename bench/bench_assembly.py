@@ -7,6 +7,8 @@ import time
 from rich.table import Table
 
 TARGET_SECONDS = 10.0
+CHECK_TARGET_SECONDS = 30.0
+"""Issue 11: a 10×10×10 block planned with every step's fixator checked (in place and on its way out)."""
 
 
 def _reference():
@@ -73,6 +75,54 @@ def main(console) -> None:
                       f"= {expected} distinct", f"{cache.solves / expected:.2f}",
                       f"{cache.hits} cache hits, {seconds:.2f} s")
     console.print(table)
+    console.print(checked_block_table(ref))
+
+
+def checked_block_table(ref) -> Table:
+    """Plan a 10×10×10 block and check every step's real fixator parts against the real cured bodies.
+
+    The reference solution is solved at the default settings and each fixator variant built once (both reported
+    apart: a build pays them once per variant, whatever the number of steps); the timed part is the ordering and
+    the per-step checks, printed against the ordering alone."""
+    import numpy as np
+
+    import assembly
+    import fixators
+    from assembly.collisions import PartShape, check_steps
+    from liquifab.solving import solve_brick
+
+    spec = ref.model_copy(update={"volume": 60000.0})
+    start = time.perf_counter()
+    solution = solve_brick(spec)
+    solve_seconds = time.perf_counter() - start
+    placements = assembly.grid(spec, 10, 10, 10)
+    start = time.perf_counter()
+    plan = assembly.plan(placements)
+    order_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    parts = {}
+    for variant in plan.variants:
+        config = fixators.FixatorConfig(inlet_ring=variant.ports.inlet, illumination_ring=variant.ports.illumination,
+                                        inflation_ring=variant.ports.inflation)
+        fixator = fixators.build_fixator(spec, solution, None, config, held_faces=variant.held_faces,
+                                         against_cured=variant.against_cured)
+        parts[variant.index] = [PartShape(p.name, np.asarray(p.mesh.vertices), np.asarray(p.mesh.faces), p.face)
+                                for p in fixator.printed_parts]
+    build_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    report = check_steps(plan, parts, {plan.steps[0].canonical_key: (solution.vertices, solution.liquid_faces)})
+    check_seconds = time.perf_counter() - start
+    table = Table(title="10×10×10 block of the reference brick, every step checked (real solution and fixators)")
+    for column in ("case", "value", "target", "ratio", "note"):
+        table.add_column(column, justify="right" if column in ("value", "ratio") else "left")
+    total = order_seconds + check_seconds
+    table.add_row("ordering only", f"{order_seconds:.2f} s", "reference", "1.00", f"{len(plan.steps)} steps")
+    table.add_row("ordering + every step checked", f"{total:.2f} s", f"< {CHECK_TARGET_SECONDS:g} s",
+                  f"{total / order_seconds:.1f} × ordering", f"{report.message}; {total / CHECK_TARGET_SECONDS:.2f} of target")
+    table.add_row("solve (once, default settings)", f"{solve_seconds:.1f} s", "–", "–", f"{len(solution.faces)} triangles")
+    table.add_row("fixator variants built (once each)", f"{build_seconds:.1f} s", "–", "–",
+                  f"{len(plan.variants)} variants, {sum(len(p) for p in parts.values())} parts")
+    return table
 
 
 if __name__ == "__main__":

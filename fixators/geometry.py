@@ -6,6 +6,7 @@ import math
 
 import build123d as bd
 
+from bricks import Face
 from fixators.layout import Layout, RingLayout, axis_name
 
 _MIN = (bd.Align.CENTER, bd.Align.CENTER, bd.Align.MIN)
@@ -131,11 +132,14 @@ def plug_part(lay: Layout, ring: RingLayout, with_inflation: bool, with_seal: bo
 
 def _panel_sketch(lay: Layout, face) -> bd.Sketch:
     half, c = lay.half, lay.c
-    u_axis = "xyz"[[abs(x) for x in face.u_axis].index(1)]
-    v_axis = "xyz"[[abs(x) for x in face.v_axis].index(1)]
-    eu, ev = lay.extent(face, u_axis), lay.extent(face, v_axis)
+    # how far the panel reaches along +u, −u, +v, −v (the side faces are the ones those directions point at)
+    sides = {(du, dv): lay.side_extent(face, Face.from_normal(tuple(du * a + dv * b
+                                                                    for a, b in zip(face.u_axis, face.v_axis))))
+             for du, dv in ((1, 0), (-1, 0), (0, 1), (0, -1))}
+    u_lo, u_hi, v_lo, v_hi = -sides[(-1, 0)], sides[(1, 0)], -sides[(0, -1)], sides[(0, 1)]
     inner = half + c - lay.config.rim_width_mm
-    sk = bd.Rectangle(2 * eu, 2 * ev) - bd.Rectangle(2 * inner, 2 * inner)
+    sk = (bd.Pos((u_lo + u_hi) / 2, (v_lo + v_hi) / 2) * bd.Rectangle(u_hi - u_lo, v_hi - v_lo)
+          - bd.Rectangle(2 * inner, 2 * inner))
     rings = [r for r in lay.rings if r.geo.face == face]
     arm = lay.config.arm_width_mm
     for r in rings:
@@ -152,7 +156,7 @@ def _panel_sketch(lay: Layout, face) -> bd.Sketch:
                     blocked = True
             if blocked:
                 continue
-            length = (eu if du else ev) - (r.uv[0] * du + r.uv[1] * dv) - 1.0
+            length = sides[(du, dv)] - (r.uv[0] * du + r.uv[1] * dv) - 1.0
             cx = r.uv[0] + du * length / 2
             cy = r.uv[1] + dv * length / 2
             sk = sk + bd.Pos(cx, cy) * bd.Rectangle(length if du else arm, arm if du else length)

@@ -102,6 +102,14 @@ class Layout:
         higher = PRIORITY[axis_name(face)] > PRIORITY[other_axis]
         return self.half + self.c + (self.s if higher else 0.0)
 
+    def side_extent(self, face: Face, side: Face) -> float:
+        """How far ``face``'s panel reaches towards the neighbouring face ``side`` (from the cube centre): over the
+        cube edge to meet that side's panel, or only to the edge where there is none (a cured brick sits there,
+        and a panel reaching past the edge would run into it when it is taken out)."""
+        if side in self.panel_faces:
+            return self.extent(face, axis_name(side))
+        return self.half
+
 
 def _angle_ok(points: list[tuple[float, float]], bound: float, others: list[tuple[tuple[float, float], float]]) -> float:
     """Least slack of ``points`` against the square bound and the keep-out discs ``others`` (negative: violated)."""

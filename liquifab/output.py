@@ -148,8 +148,9 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
-def summary_data(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = ()) -> dict:
-    """The content of ``summary.json``: project, bricks, and each stage with its files and numbers."""
+def summary_data(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = (), habitat: Any = None) -> dict:
+    """The content of ``summary.json``: project, bricks, the placed bricks of an assembly (every brick of a
+    generated layout, with its build step), and each stage with its files and numbers."""
     from liquifab import __version__
 
     bricks = []
@@ -171,10 +172,20 @@ def summary_data(project: Any, reports: Sequence[tuple[str, Any]], files: Sequen
             "message": report.message, "files": list(report.files),
             "summary": _plain(dict(report.summary)),
         })
+    placed = []
+    if habitat is not None and habitat.is_assembly:
+        by_brick = {s.brick: s for s in habitat.plan.steps}
+        for p in habitat.placements:
+            step = by_brick[p.name]
+            placed.append({"name": p.name, "position": list(p.position), "step": step.index,
+                           "fixator_variant": f"v{step.variant}", "held_faces": [f.value for f in step.held_faces],
+                           "against_cured": [f.value for f in step.against_cured]})
+        placed.sort(key=lambda row: row["step"])
     return {
         "liquifab_version": __version__,
         "project": Path(project.source).name,
         "bricks": _plain(bricks),
+        "placed_bricks": placed,
         "distinct_bricks": len(classes),
         "stages": stages,
         "files": sorted(files),
@@ -182,9 +193,10 @@ def summary_data(project: Any, reports: Sequence[tuple[str, Any]], files: Sequen
     }
 
 
-def render_summary_json(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = ()) -> str:
+def render_summary_json(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = (),
+                        habitat: Any = None) -> str:
     """``summary.json``: deterministic (no timestamps, fixed order)."""
-    return json.dumps(summary_data(project, reports, files), indent=2, ensure_ascii=False) + "\n"
+    return json.dumps(summary_data(project, reports, files, habitat), indent=2, ensure_ascii=False) + "\n"
 
 
 def _cell(value: Any) -> str:
@@ -195,9 +207,10 @@ def _cell(value: Any) -> str:
     return str(value).replace("|", "\\|").replace("\n", " ")
 
 
-def render_summary_md(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = ()) -> str:
+def render_summary_md(project: Any, reports: Sequence[tuple[str, Any]], files: Sequence[str] = (),
+                      habitat: Any = None) -> str:
     """``summary.md``: the same content as ``summary.json`` for people."""
-    data = summary_data(project, reports, files)
+    data = summary_data(project, reports, files, habitat)
     out = [f"# LiquiFab build of `{data['project']}`", "",
            f"liquifab {data['liquifab_version']} — {len(data['bricks'])} brick(s), "
            f"{data['distinct_bricks']} distinct up to rotation — {'all stages ok' if data['ok'] else 'FAILED'}", "",
@@ -208,6 +221,11 @@ def render_summary_md(project: Any, reports: Sequence[tuple[str, Any]], files: S
         per_face = " ".join(f"{face}:{n}" for face, n in b["rings_per_face"].items())
         out.append(f"| {b['name']} | {tuple(b['position'])} | {b['model']} | {b['size_mm']:g} | {volume} | "
                    f"{b['rings']} | {per_face} | {b['shape_class']} |")
+    if data["placed_bricks"]:
+        out += ["", f"## Habitat: {len(data['placed_bricks'])} placed bricks in build order", "",
+                "| step | brick | position | fixator variant | held faces | against cured |", "|---:|---|---|---|---|---|"]
+        out += [f"| {b['step']} | {b['name']} | {tuple(b['position'])} | {b['fixator_variant']} | "
+                f"{' '.join(b['held_faces'])} | {' '.join(b['against_cured']) or '–'} |" for b in data["placed_bricks"]]
     out += ["", "## Stages", ""]
     if not data["stages"]:
         out += ["No computing stage is available in this version: the project was validated and normalized.", ""]

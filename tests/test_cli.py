@@ -169,7 +169,7 @@ def test_unwritable_output_is_a_user_error(project_file, tmp_path):
 
 def write_stage(name, content="x", requires=(), fail=None, ok=True):
     def run(context):
-        context.cache.setdefault("order", []).append(name)
+        context.solutions[name] = None  # a typed result slot the next stage reads
         (context.out_dir / f"{name}.txt").write_text(content)
         if fail is not None:
             raise fail
@@ -284,11 +284,11 @@ def test_a_stage_reporting_a_file_it_did_not_write_is_a_bug(fake_stages, project
     assert not (tmp_path / "out").exists()
 
 
-def test_stages_share_the_cache_and_options(fake_stages, project_file, tmp_path):
+def test_stages_share_results_and_options(fake_stages, project_file, tmp_path):
     seen = {}
 
     def second(context):
-        seen.update(order=list(context.cache["order"]), options=dict(context.options), reports=list(context.reports))
+        seen.update(order=list(context.solutions), options=dict(context.options), reports=list(context.reports))
         return StageReport()
 
     app = fake_stages(write_stage("solve"), Stage(name="plan", help="", requires=("solve",), run=second))

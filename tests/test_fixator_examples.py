@@ -34,18 +34,28 @@ def test_example_fixators_pass_checks_on_standin(name):
         assert all(p.mesh.is_watertight for p in fixator.printed_parts)
 
 
-def test_stage_writes_files_per_brick(tmp_path):
+def test_stage_writes_one_fixator_per_variant_and_a_placement_per_step(tmp_path):
+    import json
+
+    from assembly import SolutionCache
+    from liquifab.planning import plan_project
     from liquifab.stages import Context, load_stage
 
     stage = load_stage("fixator")
     project = _project("small-assembly")
     context = Context(project=project, out_dir=tmp_path, console=None,
-                      cache={"solutions": {b.name: standin_liquid(b.spec) for b in project.bricks}})
+                      solutions={b.name: standin_liquid(b.spec) for b in project.bricks},
+                      solution_cache=SolutionCache(standin_liquid), habitat=plan_project(project))
     report = stage.run(context)
     assert report.ok, report.message
-    for placed in project.bricks:
-        folder = tmp_path / "fixators" / placed.name
+    plan = context.habitat.plan
+    for variant in plan.variants:
+        folder = tmp_path / "fixators" / variant.name
         assert (folder / "fixator.step").is_file() and (folder / "bom.csv").is_file() and (folder / "fixator.json").is_file()
+    for step in plan.steps:
+        placement = json.loads((tmp_path / "steps" / f"{step.index:02d}-{step.brick}" / "placement.json").read_text())
+        assert placement["ports"] == step.ports.to_dict() and placement["checks"]["ok"]
+        assert {p["face"] for p in placement["parts"]}.isdisjoint(f.value for f in step.against_cured)
     assert all((tmp_path / f).is_file() for f in report.files)
     assert report.summary["problems"] == 0
 

@@ -101,6 +101,8 @@ def run(context: Context) -> StageReport:
     report = _collisions(context, canonical_specs)
     files += _write_placements(context, report)
     files += _write_habitat_bom(context)
+    if context.project.assembly is not None and context.project.assembly.include_fixators_in_step:
+        files += _write_assembly_step_with_fixators(context)
     summary["collision and removal check"] = report.message
     problems += report.errors()
     return _report(files, summary, problems)
@@ -108,8 +110,9 @@ def run(context: Context) -> StageReport:
 
 def _collisions(context: Context, canonical_specs: dict):
     """Every step's parts against the bricks cured before it: in place and on the way out."""
-    from assembly.collisions import PartShape, check_steps
     from rich.progress import Progress
+
+    from assembly.collisions import PartShape, check_steps
 
     habitat = context.habitat
     plan = habitat.plan
@@ -169,6 +172,29 @@ def _write_placements(context: Context, report) -> list[str]:
     return files
 
 
+def _write_assembly_step_with_fixators(context: Context) -> list[str]:
+    """assembly.step again, with every step's fixator parts placed (``[assembly] include_fixators_in_step``),
+    named ``step<k>-<brick>-<part>``."""
+    import build123d as bd
+
+    from assembly.step_export import write_assembly_step
+    from liquifab.stages.plan import habitat_meshes
+
+    plan = context.habitat.plan
+    extra = []
+    for step in plan.steps:
+        variant = plan.variants[step.variant]
+        rotation = np.array(step.to_variant.inverse().matrix, float)
+        origin = np.asarray(step.position, float) * plan.size
+        location = bd.Location(bd.Plane(origin=tuple(origin), x_dir=tuple(rotation[:, 0]), z_dir=tuple(rotation[:, 2])))
+        for part in context.fixators[variant.name].printed_parts:
+            extra.append((f"step{step.index}-{step.brick}-{part.name}", part.solid.moved(location)))
+    meshes = habitat_meshes(context)
+    bodies = [(s.brick, *meshes[s.brick]) for s in plan.steps if s.brick in meshes]
+    write_assembly_step(context.out_dir / "assembly.step", bodies, extra=extra)
+    return ["assembly.step"]
+
+
 def _write_habitat_bom(context: Context) -> list[str]:
     """What the fab shop prints for the whole habitat: each variant once (reused by its steps), part by part."""
     plan = context.habitat.plan
@@ -176,13 +202,15 @@ def _write_habitat_bom(context: Context) -> list[str]:
     for variant in plan.variants:
         fixator = context.fixators[variant.name]
         for part in fixator.printed_parts:
-            rows.append({"variant": variant.name, "part": part.name, "file": f"fixators/{variant.name}/{part.name}.stl",
-                         "print_quantity": 1, "used_in_steps": len(variant.steps),
-                         "steps": " ".join(map(str, variant.steps))})
+            rows.append({"variant": variant.name, "part": part.name, "kind": "printed",
+                         "file": f"fixators/{variant.name}/{part.name}.stl", "quantity": 1,
+                         "used_in_steps": len(variant.steps), "step_numbers": " ".join(map(str, variant.steps)),
+                         "notes": part.role})
         for row in fixator.bom:
             if row.kind != "printed":
-                rows.append({"variant": variant.name, "part": row.part, "file": "", "print_quantity": 0,
-                             "used_in_steps": len(variant.steps), "steps": f"{row.kind}: {row.quantity} per fixator"})
+                rows.append({"variant": variant.name, "part": row.part, "kind": row.kind, "file": "",
+                             "quantity": row.quantity, "used_in_steps": len(variant.steps),
+                             "step_numbers": " ".join(map(str, variant.steps)), "notes": row.notes})
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
     writer.writeheader()
@@ -190,7 +218,7 @@ def _write_habitat_bom(context: Context) -> list[str]:
     folder = context.out_dir / "fixators"
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "habitat-bom.csv").write_text(buffer.getvalue(), encoding="utf-8")
-    printed = [r for r in rows if r["print_quantity"]]
+    printed = [r for r in rows if r["kind"] == "printed"]
     lines = ["# Habitat bill of materials", "",
              f"{len(plan.steps)} steps use {len(plan.variants)} fixator variants. Print each variant once and reuse it "
              f"for its steps (demold, clean, reassemble): {len(printed)} printed parts in all.", "",

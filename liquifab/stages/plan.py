@@ -33,6 +33,19 @@ def body_sources(context: Context) -> dict[str, tuple[str, np.ndarray]]:
     return sources
 
 
+def habitat_meshes(context: Context) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Each placed brick's closed liquid body ``(V, F)`` in the habitat frame (mm), for assembly.step."""
+    assert context.habitat is not None
+    meshes = {}
+    for placement in context.habitat.placements:
+        cache = context.solution_cache
+        solution = cache.get(placement.spec) if cache is not None else context.solutions.get(placement.name)
+        if solution is not None:
+            offset = np.asarray(placement.position, float) * context.habitat.plan.size
+            meshes[placement.name] = (np.asarray(solution.vertices, float) + offset, solution.liquid_faces)
+    return meshes
+
+
 def run(context: Context) -> StageReport:
     from assembly import AssemblyError
     from assembly.outputs import world_transform
@@ -55,15 +68,14 @@ def run(context: Context) -> StageReport:
     config = context.project.assembly or assembly.AssemblyConfig()
     cache = context.solution_cache
     sources = body_sources(context)
-    bodies, meshes, volumes = {}, {}, {}
+    bodies, volumes = {}, {}
     for placement in habitat.placements:
         file, turn = sources[placement.name]
         bodies[placement.name] = (file, world_transform(placement.position, plan.size, turn))
         solution = cache.get(placement.spec) if cache is not None else context.solutions.get(placement.name)
         if solution is not None:
             volumes[placement.name] = float(solution.volume)
-            offset = np.asarray(placement.position, float) * plan.size
-            meshes[placement.name] = (np.asarray(solution.vertices, float) + offset, solution.liquid_faces)
+    meshes = habitat_meshes(context)
     files = assembly.write_outputs(context.out_dir, plan, habitat.placements, volumes=volumes, bodies=bodies,
                                    meshes=meshes, picture=config.picture)
     total = sum(volumes.values()) if len(volumes) == len(habitat.placements) else None

@@ -1,0 +1,111 @@
+"""Issue 11 end to end: build real assemblies (coarse solves) and let an independent checker read only the
+written files — plan.json, placement.json, the part STLs, the solution meshes, rig.gcode, assembly.step — and
+hold them against each other and against geometry (``tests/output_checker.py`` imports none of our packages).
+
+Runs in the default ``make test``: the small-assembly example, a 1×1×3 tower and a 2×2×2 block. A deliberately
+wrong plan (a port moved onto the face against a cured brick, a part moved into a cured body) must fail it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.output_checker import check_output
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+COARSE = "\n[solver]\nedge_length_mm = 8.0\n"
+"""One 8 mm level per brick: the real solver at its coarsest mesh (seconds), enough for the geometry checks."""
+
+REFERENCE_GRID = """
+[[bricks]]
+name = "ref"
+position = [0, 0, 0]
+size = 80.0
+volume = 60000.0
+[[bricks.rings]]
+face = "all"
+r_in = 20.0
+r_out = 25.0
+
+[assembly]
+layout = "grid"
+shape = {shape}
+brick_types = [{{ brick = "ref" }}]
+"""
+
+
+def _build(folder: Path, name: str, text: str) -> Path:
+    project = folder / f"{name}.toml"
+    project.write_text(text, encoding="utf-8")
+    out = folder / name
+    run = subprocess.run([sys.executable, "-m", "liquifab", "build", str(project), "-o", str(out)],
+                         capture_output=True, text=True, timeout=1500)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def small_assembly(tmp_path_factory) -> Path:
+    text = (EXAMPLES / "small-assembly.toml").read_text(encoding="utf-8") + COARSE
+    return _build(tmp_path_factory.mktemp("small"), "small-assembly", text)
+
+
+@pytest.mark.slow
+def test_small_assembly_files_agree(small_assembly):
+    assert check_output(small_assembly) == []
+    plan = json.loads((small_assembly / "plan.json").read_text())
+    b = next(s for s in plan["steps"] if s["brick"] == "B")
+    assert b["against_cured"] == ["-x"] and "-x" not in b["held_faces"]
+    assert all(not label.startswith("-x") for label in b["ports"].values())
+    placement = json.loads((small_assembly / b["fixator"] / "placement.json").read_text())
+    assert all(part["face"] != "-x" for part in placement["parts"])
+    assert placement["checks"]["ok"] and placement["checks"]["cured_checked"] >= 1
+
+
+@pytest.mark.slow
+def test_tower_files_agree(tmp_path):
+    out = _build(tmp_path, "tower", REFERENCE_GRID.format(shape="[1, 1, 3]") + COARSE)
+    assert check_output(out) == []
+    plan = json.loads((out / "plan.json").read_text())
+    assert [s["against_cured"] for s in plan["steps"]][1:] == [["-z"], ["-z"]]  # each floor sits on the one below
+    summary = (out / "summary.md").read_text()
+    assert all(f"| {s['brick']} |" in summary for s in plan["steps"])       # every generated brick listed
+
+
+@pytest.mark.slow
+def test_block_files_agree(tmp_path):
+    out = _build(tmp_path, "block", REFERENCE_GRID.format(shape="[2, 2, 2]") + COARSE)
+    assert check_output(out) == []
+    plan = json.loads((out / "plan.json").read_text())
+    assert len(plan["steps"]) == 8 and len(list((out / "steps").iterdir())) == 8
+    variants = {s["fixator_variant"] for s in plan["steps"]}
+    assert {p.name for p in (out / "fixators").iterdir() if p.is_dir()} == {f"v{v}" for v in variants}
+
+
+@pytest.mark.slow
+def test_checker_fails_on_a_wrong_plan(small_assembly, tmp_path):
+    """The checker is not a rubber stamp: the same files with one fact broken are refused."""
+    wrong = tmp_path / "wrong-port"
+    shutil.copytree(small_assembly, wrong)
+    plan = json.loads((wrong / "plan.json").read_text())
+    step = next(s for s in plan["steps"] if s["brick"] == "B")
+    step["ports"]["inlet"] = "-x#0"  # the ring shared with the cured brick A
+    (wrong / "plan.json").write_text(json.dumps(plan, indent=1, sort_keys=True))
+    problems = check_output(wrong)
+    assert any("-x#0" in p for p in problems), problems
+
+    moved = tmp_path / "moved-part"
+    shutil.copytree(small_assembly, moved)
+    placement_file = moved / step["fixator"] / "placement.json"
+    placement = json.loads(placement_file.read_text())
+    part = next(p for p in placement["parts"] if p["role"] == "panel")
+    part["world_transform"][0][3] -= 60.0  # 60 mm towards A: into its cured body
+    placement_file.write_text(json.dumps(placement, indent=1, sort_keys=True))
+    problems = check_output(moved)
+    assert any(part["name"] in p for p in problems), problems
