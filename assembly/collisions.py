@@ -286,7 +286,9 @@ def _check_step(step, shapes: _Shapes, cured: dict, static_cache: dict, sweep_ca
 
 
 def _offsets(lo: np.ndarray, hi: np.ndarray, size: float) -> list[np.ndarray]:
-    rx, ry, rz = _cells(lo, hi, size)
+    """The cells the box reaches, and always the 26 around the brick (each cured neighbour is tested, cheaply
+    when the boxes are apart), the brick's own cell left out."""
+    rx, ry, rz = (range(min(r.start, -1), max(r.stop, 2)) for r in _cells(lo, hi, size))
     return [np.array((i, j, k)) for i in rx for j in ry for k in rz if (i, j, k) != (0, 0, 0)]
 
 

@@ -49,53 +49,17 @@ def to_mesh(part, tolerance: float) -> trimesh.Trimesh:
     return mesh
 
 
-def liquid_solid(liquid: SolveResult, max_faces: int = 1200):
-    """The liquid body (free surfaces and wetted annuli, decimated) as a build123d solid: a reference in the STEP."""
-    import build123d as bd
-    import igl
-    from OCP.BRep import BRep_Builder
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakeWire
-    from OCP.gp import gp_Pnt
-    from OCP.TopoDS import TopoDS, TopoDS_Shell, TopoDS_Solid
+def liquid_solid(liquid: SolveResult):
+    """The liquid body (free surfaces and wetted annuli) as a build123d solid: a reference in the STEP, reduced to
+    :data:`fixators.brep.STEP_BODY_TRIANGLES` with its volume kept to 0.5 % (:func:`fixators.brep.reduced_mesh`,
+    :func:`fixators.brep.mesh_solid`).
 
-    _, _, F_body = ck.liquid_meshes(liquid)
-    V = np.asarray(liquid.vertices, float)
-    used = np.unique(F_body)
-    remap = -np.ones(len(V), dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    V, F = V[used], remap[F_body]
-    if len(F) > max_faces:
-        out = igl.decimate(V, F, max_faces)
-        U, G = (out[1], out[2]) if len(out) == 5 else (out[0], out[1])
-        if len(G) > 0:
-            V, F = np.asarray(U, float), np.asarray(G, np.int64)
-    mesh = trimesh.Trimesh(V, F, process=True)
-    V, F = mesh.vertices, mesh.faces
-    from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeVertex
+        >>> liquid_solid(solution).volume   # within 0.5 % of the solution's liquid volume
+    """
+    from fixators.brep import mesh_solid, reduced_mesh
 
-    vertices = [BRepBuilderAPI_MakeVertex(gp_Pnt(float(x), float(y), float(z))).Vertex() for x, y, z in V]
-    edges: dict[tuple[int, int], object] = {}
-
-    def edge(a: int, b: int):
-        key = (min(a, b), max(a, b))
-        if key not in edges:
-            edges[key] = BRepBuilderAPI_MakeEdge(vertices[key[0]], vertices[key[1]]).Edge()
-        e = edges[key]
-        return e if key == (a, b) else TopoDS.Edge(e.Reversed())
-
-    builder = BRep_Builder()
-    shell = TopoDS_Shell()
-    builder.MakeShell(shell)
-    for a, b, c in F:
-        wire = BRepBuilderAPI_MakeWire(edge(a, b), edge(b, c), edge(c, a)).Wire()
-        face = BRepBuilderAPI_MakeFace(wire, True)
-        if face.IsDone():
-            builder.Add(shell, face.Face())
-    shell.Closed(True)
-    solid = TopoDS_Solid()
-    builder.MakeSolid(solid)
-    builder.Add(solid, shell)
-    return bd.Solid(solid)
+    V, _, F_body = ck.liquid_meshes(liquid)
+    return mesh_solid(*reduced_mesh(V, F_body))
 
 
 def _part_mesh_check(part: FixatorPart, lay: Layout, liquid: SolveResult, liquid_pts: np.ndarray, ring_layouts: dict):
@@ -221,26 +185,35 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
 
 
 def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig | None = None,
-                  config: FixatorConfig | None = None, held_faces: Collection[Face] | None = None) -> Fixator:
-    """The fixture of one brick for the solved ``liquid`` (brick frame, cube centred on the origin)."""
+                  config: FixatorConfig | None = None, held_faces: Collection[Face] | None = None,
+                  against_cured: Collection[Face] = ()) -> Fixator:
+    """The fixture of one brick for the solved ``liquid`` (brick frame, cube centred on the origin).
+
+    ``held_faces`` (default: every face with rings) and ``against_cured`` (faces on a cured brick: no part
+    there) come from the assembly plan; the port rings from ``config`` (``inlet_ring`` …), else chosen here.
+
+        >>> fixator = build_fixator(spec, solution, held_faces=[Face.PX, Face.PZ], against_cured=[Face.NX])
+    """
     from fixators import geometry as geo
 
     printer = printer or PrinterConfig()
     config = config or FixatorConfig()
     settings = printer.settings()
     t0 = time.perf_counter()
-    lay = plan_layout(spec, settings, config, held_faces)
+    lay = plan_layout(spec, settings, config, held_faces, against_cured)
     tol = config.tessellation_mm
     parts: list[FixatorPart] = []
 
-    def add(name, role, color, solid, ring=None, printed=True):
+    def add(name, role, color, solid, ring=None, printed=True, face=None):
         if printed and len(solid.solids()) != 1:
             raise FixatorError(f"fixator: part {name} came out in {len(solid.solids())} pieces (geometry conflict)")
+        face = face or (Face(ring.split("#")[0]) if ring else None)
         parts.append(FixatorPart(name=name, material=settings.material if printed else "liquid photopolymer (reference)",
-                                 color=color, printed=printed, solid=solid, mesh=to_mesh(solid, tol), role=role, ring=ring))
+                                 color=color, printed=printed, solid=solid, mesh=to_mesh(solid, tol), role=role, ring=ring,
+                                 face=face))
 
     for face in lay.panel_faces:
-        add(f"panel_{face_tag(face)}", "panel", COLORS["panel"], geo.panel_part(lay, face))
+        add(f"panel_{face_tag(face)}", "panel", COLORS["panel"], geo.panel_part(lay, face), face=face)
     for ring in lay.rings:
         role = "ring (inlet)" if ring.inlet else "ring"
         add(f"ring_{ring_tag(ring.label)}", role, COLORS["ring"], geo.ring_part(lay, ring), ring=ring.label)
@@ -264,5 +237,6 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
                    settings={"printer": settings.__dict__, "fixator": config.model_dump(),
                              "knife_height_mm": lay.rings[0].knife_h, "flange_height_mm": lay.c,
                              "pin_zone_mm": lay.pin_zone, "held_faces": [f.value for f in lay.held_faces],
+                             "against_cured": [f.value for f in Face if f in set(Face(x) for x in against_cured)],
                              "panels": [f.value for f in lay.panel_faces]},
                    timings={"model_s": t1 - t0, "checks_s": t2 - t1, "reference_s": t3 - t2})

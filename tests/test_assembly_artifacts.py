@@ -104,8 +104,9 @@ def test_checker_fails_on_a_wrong_plan(small_assembly, tmp_path):
     shutil.copytree(small_assembly, moved)
     placement_file = moved / step["fixator"] / "placement.json"
     placement = json.loads(placement_file.read_text())
-    part = next(p for p in placement["parts"] if p["role"] == "panel")
-    part["world_transform"][0][3] -= 60.0  # 60 mm towards A: into its cured body
+    part = next(p for p in placement["parts"] if p["face"] == "+z" and p["ring"])
+    part["world_transform"][0][3] -= 80.0  # onto A's +z ring, one cell over ...
+    part["world_transform"][2][3] -= 5.0   # ... and 5 mm down into A's cured body
     placement_file.write_text(json.dumps(placement, indent=1, sort_keys=True))
     problems = check_output(moved)
     assert any(part["name"] in p for p in problems), problems

@@ -301,7 +301,7 @@ def test_stages_share_results_and_options(fake_stages, project_file, tmp_path):
 
 
 def test_registry_skips_missing_modules_and_knows_the_order(monkeypatch):
-    assert stages.STAGE_ORDER == ("solve", "fixator", "plan", "rig", "report")
+    assert stages.STAGE_ORDER == ("solve", "plan", "fixator", "rig", "report")
     assert set(stages.existing_stage_names()) <= set(stages.STAGE_ORDER)
     monkeypatch.setattr(stages, "STAGE_ORDER", ("solve", "no_such_stage_xyz"))
     assert "no_such_stage_xyz" not in stages.existing_stage_names()

@@ -34,15 +34,25 @@ def body_sources(context: Context) -> dict[str, tuple[str, np.ndarray]]:
 
 
 def habitat_meshes(context: Context) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Each placed brick's closed liquid body ``(V, F)`` in the habitat frame (mm), for assembly.step."""
+    """Each placed brick's closed liquid body ``(V, F)`` in the habitat frame (mm), for assembly.step: reduced once
+    per canonical brick with its volume kept to 0.5 % (:func:`fixators.brep.reduced_mesh`), then turned and placed."""
+    from fixators.brep import reduced_mesh
+
     assert context.habitat is not None
+    cache = context.solution_cache
+    reduced: dict = {}
     meshes = {}
     for placement in context.habitat.placements:
-        cache = context.solution_cache
-        solution = cache.get(placement.spec) if cache is not None else context.solutions.get(placement.name)
-        if solution is not None:
-            offset = np.asarray(placement.position, float) * context.habitat.plan.size
-            meshes[placement.name] = (np.asarray(solution.vertices, float) + offset, solution.liquid_faces)
+        canon, rotation = placement.spec.canonical()
+        if canon not in reduced:
+            solution = cache.get(canon) if cache is not None else None
+            if solution is None:
+                continue
+            reduced[canon] = reduced_mesh(solution.vertices, solution.liquid_faces)
+        vertices, faces = reduced[canon]
+        turn = np.array(rotation.inverse().matrix, float)  # canonical frame -> this brick's axes
+        offset = np.asarray(placement.position, float) * context.habitat.plan.size
+        meshes[placement.name] = (vertices @ turn.T + offset, faces)
     return meshes
 
 
