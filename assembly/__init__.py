@@ -4,18 +4,20 @@
     >>> ref = BrickSpec(size=80.0, volume="uniform",
     ...                 rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in ("+x", "-x", "+y", "-y", "+z", "-z")])
     >>> p = plan(grid(ref, 3, 3, 3))
-    >>> len(p.steps), p.fixator_variants
-    (27, 4)
+    >>> len(p.steps), p.steps[1].ports.inlet, p.steps[1].against_cured
+    (27, '+x#0', (<Face.NX: '-x'>,))
 
-Heavy pieces (mesh booleans, STEP, pictures) are imported only when used.
+The plan is the one source of every per-step fact (held faces, faces against cured bricks, port rings, the
+fixator variant and its frame). Heavy pieces (mesh booleans, STEP, pictures) are imported only when used; the
+parts behind this API live in ``assembly.compat`` (shared faces), ``assembly.planner`` (the order),
+``assembly.collisions`` (fixator against cured bricks), ``assembly.outputs`` (files), ``assembly.cache``.
 """
 
-from assembly.cache import SolutionCache, rotate_solution
-from assembly.compat import Lattice, check_compatibility
-from assembly.config import AssemblyConfig, BrickTypeRef, PortPreferences
+from assembly.cache import SolutionCache
+from assembly.config import AssemblyConfig, PortPreferences
 from assembly.errors import AssemblyError
-from assembly.layout import Placement, generate, grid, hollow_shell, line, rotation_from_quarter_turns
-from assembly.planner import CuredNeighbour, FixatorVariant, Plan, PortFaces, PortRequirements, Ports, Step, plan
+from assembly.layout import Placement, generate, grid, hollow_shell, line
+from assembly.planner import Plan, PortRequirements, Ports, Step, plan
 
 
 def check_steps(*args, **kwargs):
@@ -33,9 +35,6 @@ def write_outputs(*args, **kwargs):
 
 
 __all__ = [
-    "AssemblyConfig", "AssemblyError", "BrickTypeRef", "CuredNeighbour", "FixatorVariant", "Lattice", "Placement",
-    "Plan", "PortFaces", "PortPreferences", "PortRequirements", "Ports", "SolutionCache", "Step", "check_compatibility",
-    "check_steps",
-    "generate", "grid", "hollow_shell", "line", "plan", "rotate_solution", "rotation_from_quarter_turns",
-    "write_outputs",
+    "AssemblyConfig", "AssemblyError", "Placement", "Plan", "PortPreferences", "PortRequirements", "Ports",
+    "SolutionCache", "Step", "check_steps", "generate", "grid", "hollow_shell", "line", "plan", "write_outputs",
 ]

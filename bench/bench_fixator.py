@@ -18,7 +18,7 @@ def main(console: Console) -> None:
     if str(root) not in sys.path:
         sys.path.insert(0, str(root))
     from bricks import BrickSpec, Ring
-    from tests._liquid_standin import standin_liquid
+    from fixators.testing import standin_liquid
 
     spec = BrickSpec(size=80.0, volume=60000.0,
                      rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in ("+x", "-x", "+y", "-y", "+z", "-z")])

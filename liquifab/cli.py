@@ -14,7 +14,6 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
-import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
@@ -24,75 +23,18 @@ from rich.console import Console
 from rich.table import Table
 
 from liquifab import __version__
-
-EXIT_USER_ERROR = 1
-EXIT_INTERNAL_ERROR = 3
-EXIT_INTERRUPTED = 130
-
-_STATE: dict[str, Any] = {"debug": False}
-
-FileArgument = Annotated[Path, typer.Argument(help="Project file (TOML).", metavar="FILE", show_default=False)]
-OutOption = Annotated[Path, typer.Option("--output", "-o", help="Output folder (created; written atomically).",
-                                         show_default=False)]
-DebugOption = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
-OptionsOption = Annotated[list[str] | None, typer.Option(
-    "--option", "-O", help="Stage option KEY=VALUE (repeatable), passed to the stages as context.options.")]
-
-
-def _user_errors() -> tuple[type[BaseException], ...]:
-    from bricks import SpecError
-    from liquifab.project import ProjectError
-    from liquifab.stages import StageError
-
-    return (ProjectError, StageError, SpecError, ValueError, OSError)
-
-
-def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
-
-
-def _describe(error: BaseException) -> str:
-    if isinstance(error, OSError) and error.strerror:
-        where = f"{error.filename}: " if error.filename else ""
-        return f"{where}{error.strerror}"
-    return str(error) or type(error).__name__
-
-
-def _fail(message: str) -> None:
-    typer.echo(_one_line(message), err=True)
-
-
-def guarded(debug: bool, action: Callable[[], Any]) -> Any:
-    """Run ``action`` turning errors into one-line messages and exit codes (see the module docstring)."""
-    debug = debug or _STATE["debug"]
-    try:
-        return action()
-    except typer.Exit:
-        raise
-    except KeyboardInterrupt:
-        _fail("interrupted; nothing written")
-        raise typer.Exit(EXIT_INTERRUPTED) from None
-    except _user_errors() as error:
-        if debug:
-            traceback.print_exc()
-        _fail(f"error: {_describe(error)}")
-        raise typer.Exit(EXIT_USER_ERROR) from None
-    except Exception as error:
-        if debug:
-            traceback.print_exc()
-        _fail(f"internal error: {type(error).__name__}: {error} (a bug in liquifab; rerun with --debug for the traceback)")
-        raise typer.Exit(EXIT_INTERNAL_ERROR) from None
-
-
-def _parse_options(items: list[str] | None) -> dict[str, str]:
-    options = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise typer.BadParameter(f"expected KEY=VALUE, got {item!r}", param_hint="--option")
-        options[key.strip()] = value.strip()
-    return options
-
+from liquifab.cli_common import (
+    EXIT_INTERRUPTED,
+    EXIT_USER_ERROR,
+    STATE,
+    DebugOption,
+    FileArgument,
+    OptionsOption,
+    OutOption,
+    fail,
+    guarded,
+    parse_options,
+)
 
 # ---------------------------------------------------------------------------------------------- check
 
@@ -134,15 +76,15 @@ def _check(file: Path, all_errors: bool) -> None:
         if not all_errors:
             raise
         for message in error.messages:
-            _fail(f"error: {error.source}: {message}")
+            fail(f"error: {error.source}: {message}")
         raise typer.Exit(EXIT_USER_ERROR) from None
     from liquifab.planning import check_project
 
     habitat, problems = check_project(project)
     if problems:
-        for message in problems if all_errors or len(problems) > 1 else problems[:1]:
+        for message in problems:
             for line in str(message).splitlines():
-                _fail(f"error: {file}: {line}")
+                fail(f"error: {file}: {line}")
         raise typer.Exit(EXIT_USER_ERROR)
     console = Console()
     console.print(summary_table(project))
@@ -175,6 +117,13 @@ def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, option
     else:
         wanted = only
     selected = registry.resolve(wanted, available)
+    if "plan" in selected:  # what needs no solve fails before any solve: the plan and every fixator layout
+        from liquifab.planning import check_project
+        from liquifab.stages import StageError
+
+        _, problems = check_project(project, layouts="fixator" in selected)
+        if problems:
+            raise StageError("\n".join(f"{project.source}: {p}" for p in problems))
     console = Console()
     with staged_output(out) as staging:
         context = registry.Context(project=project, out_dir=staging, console=console, debug=debug, options=options)
@@ -201,7 +150,7 @@ def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, option
     failed = [(name, report) for name, report in reports if not report.ok]
     if failed:
         name, report = failed[0]
-        _fail(f"error: stage {name} failed: {report.message or 'no message'}; see {out / 'summary.md'}")
+        fail(f"error: stage {name} failed: {report.message or 'no message'}; see {out / 'summary.md'}")
         return EXIT_USER_ERROR
     return 0
 
@@ -222,8 +171,8 @@ def _split_only(only: str | None) -> list[str] | None:
 def _stage_command(name: str) -> Callable[..., None]:
     def command(file: FileArgument, output: OutOption, debug: DebugOption = False,
                 option: OptionsOption = None) -> None:
-        options = _parse_options(option)
-        code = guarded(debug, lambda: run_build(file, output, [name], debug or _STATE["debug"], options))
+        options = parse_options(option)
+        code = guarded(debug, lambda: run_build(file, output, [name], debug or STATE["debug"], options))
         if code:
             raise typer.Exit(code)
 
@@ -255,7 +204,7 @@ def make_app() -> typer.Typer:
                                               help="Print the version and exit.")] = False,
     ) -> None:
         """LiquiFab CAD."""
-        _STATE["debug"] = debug
+        STATE["debug"] = debug
 
     @app.command()
     def check(file: FileArgument, debug: DebugOption = False,
@@ -271,15 +220,15 @@ def make_app() -> typer.Typer:
               option: OptionsOption = None) -> None:
         """Run every available stage into one output folder, atomically (a failed run writes nothing)."""
         names = _split_only(only)
-        options = _parse_options(option)
-        code = guarded(debug, lambda: run_build(file, output, names, debug or _STATE["debug"], options))
+        options = parse_options(option)
+        code = guarded(debug, lambda: run_build(file, output, names, debug or STATE["debug"], options))
         if code:
             raise typer.Exit(code)
 
     rig_app = None
     if importlib.util.find_spec("liquifab.rig_cli") is not None:
         rig_app = getattr(importlib.import_module("liquifab.rig_cli"), "app", None)
-    for name in registry.existing_stage_names():
+    for name in registry.STAGE_ORDER:
         help_text = registry.STAGE_HELP.get(name, f"Run the {name} stage.") + " Runs the stages it requires too."
         if name == "rig" and rig_app is not None:
             taken = {c.name or (c.callback.__name__ if c.callback else "") for c in rig_app.registered_commands}
@@ -302,5 +251,5 @@ def main() -> None:
     try:
         app(prog_name="liquifab")
     except KeyboardInterrupt:
-        _fail("interrupted; nothing written")
+        fail("interrupted; nothing written")
         sys.exit(EXIT_INTERRUPTED)

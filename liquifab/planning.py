@@ -113,7 +113,7 @@ def _own_frame(plan: Plan, overrides: dict[str, str]) -> Plan:
     return dataclasses.replace(plan, steps=(step,), variants=(variant,))
 
 
-def check_project(project: Project) -> tuple[Habitat | None, list[str]]:
+def check_project(project: Project, layouts: bool = True) -> tuple[Habitat | None, list[str]]:
     """Everything that can be known without a solve, in seconds: the plan (shared rings, sizes, connectivity,
     order, enclosed held faces, port rings) and every fixator variant's layout (rings too close to an edge for
     the screws, ports that do not fit). Returns the habitat (None if it cannot be planned) and one line per
@@ -125,7 +125,7 @@ def check_project(project: Project) -> tuple[Habitat | None, list[str]]:
         habitat = plan_project(project)
     except AssemblyError as error:
         return None, [f"assembly: {p}" for p in error.problems]
-    if any(p.spec.model != "shell" for p in habitat.placements):
+    if not layouts or any(p.spec.model != "shell" for p in habitat.placements):
         return habitat, []
     printer = (project.printer or PrinterConfig()).settings()
     config = project.fixator or FixatorConfig()

@@ -21,7 +21,6 @@ collected in one :class:`ProjectError`. Nothing here raises anything else for ba
 
 from __future__ import annotations
 
-import importlib
 import math
 import re
 import tomllib
@@ -32,8 +31,11 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from assembly.config import AssemblyConfig
 from bricks import BrickSpec, Face, validation_messages
 from bricks.errors import field_path
+from firmware_cfg.config import RigConfig
+from fixators.profiles import FixatorConfig, PrinterConfig
 from solver.settings import SolverSettings
 
 __all__ = [
@@ -41,14 +43,14 @@ __all__ = [
     "load_project", "loads_project",
 ]
 
-OPTIONAL_TABLES: dict[str, str] = {
-    "solver": "solver.settings:SolverSettings",
-    "printer": "fixators.profiles:PrinterConfig",
-    "fixator": "fixators.profiles:FixatorConfig",
-    "rig": "firmware_cfg:RigConfig",
-    "assembly": "assembly.config:AssemblyConfig",
+OPTIONAL_TABLES: dict[str, type[BaseModel]] = {
+    "solver": SolverSettings,
+    "printer": PrinterConfig,
+    "fixator": FixatorConfig,
+    "rig": RigConfig,
+    "assembly": AssemblyConfig,
 }
-"""Optional top-level tables and the model (``module:Class``) that validates each, imported lazily."""
+"""Optional top-level tables and the pydantic model that validates each (light modules: no CAD, no solver)."""
 
 TOP_LEVEL_KEYS: tuple[str, ...] = ("brick", "bricks", *OPTIONAL_TABLES)
 BRICK_KEYS: tuple[str, ...] = ("name", "position", "size", "model", "volume", "edge_margin", "rings")
@@ -185,9 +187,9 @@ def _build_project(raw: dict, source: str) -> Project:
         messages.append("brick: required: a [brick] table or [[bricks]] tables (the project describes no brick)")
 
     tables: dict[str, Any] = {}
-    for name, target in OPTIONAL_TABLES.items():
+    for name, model in OPTIONAL_TABLES.items():
         if name in raw:
-            tables[name] = _optional_table(name, target, raw[name], messages)
+            tables[name] = _optional_table(name, model, raw[name], messages)
     if messages:
         raise ProjectError(source, list(dict.fromkeys(messages)))  # a face = "all" ring repeats its problems
     solver = tables.get("solver") or SolverSettings()
@@ -298,35 +300,17 @@ def _origin(origin: list[int], index: str) -> int:
     return origin[i] if i < len(origin) else i
 
 
-def _optional_table(name: str, target: str, table: object, messages: list[str]) -> Any:
+def _optional_table(name: str, model: type[BaseModel], table: object, messages: list[str]) -> Any:
     if not isinstance(table, dict):
         messages.append(f"{name}: must be a table (got {_kind(table)})")
         return None
-    model = _import_model(target)
-    if model is None:
-        messages.append(f"{name}: this table is not supported by this version")
-        return None
     try:
-        if hasattr(model, "model_validate"):
-            return model.model_validate(table)
-        return model(**table)
+        return model.model_validate(table)
     except ValidationError as error:
         messages.extend(validation_messages(error, prefix=(name,)))
     except (TypeError, ValueError, OverflowError) as error:
         messages.append(f"{name}: {error}")
     return None
-
-
-def _import_model(target: str) -> Any:
-    """The class named ``module:Class``, or None when the module (or class) does not exist in this version."""
-    module_name, _, class_name = target.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as error:
-        if error.name and (module_name == error.name or module_name.startswith(error.name + ".")):
-            return None
-        raise
-    return getattr(module, class_name, None)
 
 
 def _kind(value: object) -> str:

@@ -10,6 +10,8 @@ import trimesh
 
 import assembly
 from assembly import AssemblyConfig, AssemblyError, Placement, SolutionCache
+from assembly.cache import rotate_solution
+from assembly.compat import check_compatibility
 from bricks import ROTATIONS, BrickSpec, Face, Ring
 from bricks.rotations import MIRRORS, CubeRotation
 from tests.test_assembly_helpers import FACES, fake_solve, reference, validate_plan
@@ -56,10 +58,10 @@ def test_mirrored_rings_match_and_unmirrored_do_not():
     a = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+x", center=(0.0, 5.0), r_in=20, r_out=25)])
     b_ok = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-x", center=Face.PX.mirrored_uv((0.0, 5.0)), r_in=20, r_out=25)])
     assert Face.PX.mirrored_uv((0.0, 5.0)) == (5.0, 0.0)
-    assembly.check_compatibility(_pair(a, b_ok))
+    check_compatibility(_pair(a, b_ok))
     b_bad = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-x", center=(0.0, 5.0), r_in=20, r_out=25)])
     with pytest.raises(AssemblyError) as info:
-        assembly.check_compatibility(_pair(a, b_bad))
+        check_compatibility(_pair(a, b_bad))
     text = str(info.value)
     assert ("bricks 'a' (0,0,0) +x and 'b' (1,0,0) -x: ring +x#0 at (0.0, 5.0) r_in 20 r_out 25 "
             "has no match on the neighbour") in text
@@ -69,35 +71,35 @@ def test_mirrored_rings_match_and_unmirrored_do_not():
 def test_tolerance_and_radius_mismatch():
     a = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+y", r_in=20, r_out=25)])
     near = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-y", center=(0.004, 0.0), r_in=20.005, r_out=25)])
-    assembly.check_compatibility(_pair(a, near, (0, 1, 0)), tolerance_mm=0.01)
+    check_compatibility(_pair(a, near, (0, 1, 0)), tolerance_mm=0.01)
     with pytest.raises(AssemblyError, match=r"'a' \(0,0,0\) \+y and 'b' \(0,1,0\) -y"):
-        assembly.check_compatibility(_pair(a, near, (0, 1, 0)), tolerance_mm=0.001)
+        check_compatibility(_pair(a, near, (0, 1, 0)), tolerance_mm=0.001)
     wider = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="-y", r_in=20, r_out=26)])
     with pytest.raises(AssemblyError, match="r_out 25 has no match"):
-        assembly.check_compatibility(_pair(a, wider, (0, 1, 0)))
+        check_compatibility(_pair(a, wider, (0, 1, 0)))
 
 
 def test_rings_on_one_side_only():
     a = reference()
     b = reference(faces=("+x", "+y", "-y", "+z", "-z"))  # no ring on -x, which touches a's +x
     with pytest.raises(AssemblyError) as info:
-        assembly.check_compatibility(_pair(a, b))
+        check_compatibility(_pair(a, b))
     assert "bricks 'a' (0,0,0) +x and 'b' (1,0,0) -x: 'a' has 1 ring(s) on +x, 'b' has none on -x" in str(info.value)
 
 
 def test_overlapping_positions_sizes_and_names():
     with pytest.raises(AssemblyError, match=r"bricks 'a' \(0,0,0\) and 'b' \(0,0,0\): overlapping positions"):
-        assembly.check_compatibility(_pair(reference(), reference(), (0, 0, 0)))
+        check_compatibility(_pair(reference(), reference(), (0, 0, 0)))
     with pytest.raises(AssemblyError, match="sizes differ"):
-        assembly.check_compatibility(_pair(reference(), reference(size=60.0, r_in=10, r_out=15)))
+        check_compatibility(_pair(reference(), reference(size=60.0, r_in=10, r_out=15)))
     with pytest.raises(AssemblyError, match="the same name twice"):
-        assembly.check_compatibility((Placement("a", (0, 0, 0), reference()), Placement("a", (1, 0, 0), reference())))
+        check_compatibility((Placement("a", (0, 0, 0), reference()), Placement("a", (1, 0, 0), reference())))
 
 
 def test_disconnected_bricks_are_named():
     placements = assembly.line(reference(), 3) + (Placement("lost", (5, 0, 0), reference()),)
     with pytest.raises(AssemblyError) as info:
-        assembly.check_compatibility(placements)
+        check_compatibility(placements)
     text = str(info.value)
     assert "bricks 'lost' (5,0,0) and 'b_2_0_0' (2,0,0): not connected" in text
     assert set(info.value.bricks) == {"lost", "b_2_0_0"}
@@ -106,21 +108,21 @@ def test_disconnected_bricks_are_named():
             Placement("bottom", (0, 0, 0), reference(faces=("+x", "-x", "+y", "-y", "-z"))))
     expected = r"bricks 'top' \(0,0,1\) -z and 'bottom' \(0,0,0\) \+z: not connected.*share no rings"
     with pytest.raises(AssemblyError, match=expected):
-        assembly.check_compatibility(pair)
+        check_compatibility(pair)
 
 
 def test_generated_layouts_are_compatible():
     ref = reference()
-    assert len(assembly.check_compatibility(assembly.grid(ref, 3, 2, 2)).positions) == 12
+    assert len(check_compatibility(assembly.grid(ref, 3, 2, 2)).positions) == 12
     # an off-centre tube along x stays compatible with itself along x (the -x ring sits at the mirrored place)
     tube = BrickSpec(size=80.0, volume=1e5, rings=[Ring(face="+x", center=(0.0, 5.0), r_in=10, r_out=15),
                                                    Ring(face="-x", center=(5.0, 0.0), r_in=10, r_out=15)])
-    assembly.check_compatibility(assembly.line(tube, 4, axis="x"))
+    check_compatibility(assembly.line(tube, 4, axis="x"))
     # rotated copies: the same tube turned onto z forms a compatible line along z
     turned = assembly.line((tube, CubeRotation.about_axis("y", 1)), 4, axis="z")
-    assembly.check_compatibility(turned)
+    check_compatibility(turned)
     with pytest.raises(AssemblyError):
-        assembly.check_compatibility(assembly.line(tube, 2, axis="y"))  # no rings on ±y: not connected
+        check_compatibility(assembly.line(tube, 2, axis="y"))  # no rings on ±y: not connected
     assert len(assembly.hollow_shell(ref, 4, 3, 3)) == 4 * 3 * 3 - 2
 
 
@@ -295,7 +297,7 @@ def test_cache_solves_once_and_rotates_into_place():
 
 def test_mirror_keeps_faces_outward():
     result = fake_solve(_asymmetric())
-    mirrored = assembly.rotate_solution(result, MIRRORS[0])
+    mirrored = rotate_solution(result, MIRRORS[0])
     mesh = trimesh.Trimesh(mirrored.vertices, mirrored.faces, process=False)
     assert mesh.volume == pytest.approx(result.volume, rel=1e-9) and mesh.volume > 0
 

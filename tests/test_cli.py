@@ -187,7 +187,7 @@ def fake_stages(monkeypatch):
         registry.clear()
         registry.update({s.name: s for s in fakes})
         monkeypatch.setattr(stages, "available_stages", lambda: dict(registry))
-        monkeypatch.setattr(stages, "existing_stage_names", lambda: tuple(registry))
+        monkeypatch.setattr(stages, "STAGE_ORDER", tuple(registry))
         return cli.make_app()
 
     return install
@@ -300,32 +300,11 @@ def test_stages_share_results_and_options(fake_stages, project_file, tmp_path):
 # ---------------------------------------------------------------------------------------------- the registry itself
 
 
-def test_registry_skips_missing_modules_and_knows_the_order(monkeypatch):
-    assert stages.STAGE_ORDER == ("solve", "plan", "fixator", "rig", "report")
-    assert set(stages.existing_stage_names()) <= set(stages.STAGE_ORDER)
-    monkeypatch.setattr(stages, "STAGE_ORDER", ("solve", "no_such_stage_xyz"))
-    assert "no_such_stage_xyz" not in stages.existing_stage_names()
-    assert stages.load_stage("no_such_stage_xyz") is None
-
-
-def test_registry_does_not_hide_errors_inside_a_stage_module(monkeypatch, tmp_path):
-    package = tmp_path / "liquifab" / "stages"
-    package.mkdir(parents=True)
-    (package / "broken_xyz.py").write_text("import module_that_does_not_exist_xyz\n")
-    monkeypatch.setattr(stages, "__path__", [*stages.__path__, str(package)])
-    with pytest.raises(ModuleNotFoundError, match="module_that_does_not_exist_xyz"):
-        stages.load_stage("broken_xyz")
-    sys.modules.pop("liquifab.stages.broken_xyz", None)
-
-
-def test_registry_rejects_a_module_without_a_proper_stage(monkeypatch, tmp_path):
-    package = tmp_path / "liquifab" / "stages"
-    package.mkdir(parents=True)
-    (package / "nostage_xyz.py").write_text("STAGE = 3\n")
-    monkeypatch.setattr(stages, "__path__", [*stages.__path__, str(package)])
-    with pytest.raises(TypeError, match="must be a Stage named 'nostage_xyz'"):
-        stages.load_stage("nostage_xyz")
-    sys.modules.pop("liquifab.stages.nostage_xyz", None)
+def test_registry_is_the_static_stage_list_in_build_order():
+    found = stages.available_stages()
+    assert tuple(found) == stages.STAGE_ORDER == ("solve", "plan", "fixator", "rig", "report")
+    assert all(isinstance(stage, Stage) and stage.name == name for name, stage in found.items())
+    assert found["fixator"].requires == ("solve", "plan") and found["rig"].requires == ("solve", "plan")
 
 
 def test_resolve_orders_and_detects_cycles():

@@ -44,8 +44,8 @@ def check_text(text: str | bytes) -> tuple[int, str]:
     assert result.exit_code in (0, 1), (result.exit_code, result.output)
     assert "Traceback" not in result.output
     if result.exit_code == 1:
-        lines = result.stderr.splitlines()
-        assert len(lines) == 1 and lines[0].startswith(f"error: {path}: "), result.stderr
+        lines = result.stderr.splitlines()  # one line per problem (a plan can have several)
+        assert lines and all(line.startswith(f"error: {path}: ") for line in lines), result.stderr
     return result.exit_code, result.stderr
 
 

@@ -11,7 +11,7 @@ from bricks import BrickSpec, Ring
 from liquifab.report import compare as C
 from liquifab.report.model import from_result
 from solver.result import CLOSURE, OUTER
-from tests._liquid_standin import standin_liquid
+from fixators.testing import standin_liquid
 
 # tolerances stated in liquifab/report/README.md
 ROTATION_TOL_DEG = 0.1

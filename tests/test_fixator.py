@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 from bricks import BrickSpec, Face, Ring
 from fixators import FixatorConfig, FixatorError, PrinterConfig
-from tests._liquid_standin import standin_liquid
+from fixators.testing import standin_liquid
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 

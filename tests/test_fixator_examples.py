@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests._liquid_standin import standin_liquid
+from fixators.testing import standin_liquid
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 NAMES = ("reference-brick", "asymmetric-brick", "small-assembly")
@@ -39,9 +39,9 @@ def test_stage_writes_one_fixator_per_variant_and_a_placement_per_step(tmp_path)
 
     from assembly import SolutionCache
     from liquifab.planning import plan_project
-    from liquifab.stages import Context, load_stage
+    from liquifab.stages import Context, available_stages
 
-    stage = load_stage("fixator")
+    stage = available_stages()["fixator"]
     project = _project("small-assembly")
     context = Context(project=project, out_dir=tmp_path, console=None,
                       solutions={b.name: standin_liquid(b.spec) for b in project.bricks},

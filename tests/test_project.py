@@ -205,26 +205,16 @@ def test_file_errors(tmp_path):
     assert len(load_project(bom).bricks[0].spec.rings) == 6
 
 
-def test_unsupported_optional_table(monkeypatch):
+def test_optional_tables_are_validated_by_their_packages_models():
     import liquifab.project as project_module
+    from assembly.config import AssemblyConfig
+    from firmware_cfg.config import RigConfig
+    from fixators.profiles import FixatorConfig, PrinterConfig
 
-    monkeypatch.setitem(project_module.OPTIONAL_TABLES, "printer", "liquifab_no_such_module.profiles:PrinterConfig")
-    assert errors(REFERENCE_TOML + "[printer]\n") == ["printer: this table is not supported by this version"]
-    monkeypatch.setitem(project_module.OPTIONAL_TABLES, "printer", "solver.settings:NoSuchClass")
-    assert errors(REFERENCE_TOML + "[printer]\n") == ["printer: this table is not supported by this version"]
-
-
-def test_errors_inside_an_existing_table_module_are_not_hidden(monkeypatch, tmp_path):
-    import sys
-
-    import liquifab.project as project_module
-
-    (tmp_path / "broken_table_module.py").write_text("import liquifab_module_that_does_not_exist\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setitem(project_module.OPTIONAL_TABLES, "printer", "broken_table_module:PrinterConfig")
-    with pytest.raises(ModuleNotFoundError):
-        loads_project(REFERENCE_TOML + "[printer]\n")
-    sys.modules.pop("broken_table_module", None)
+    assert project_module.OPTIONAL_TABLES["printer"] is PrinterConfig
+    assert project_module.OPTIONAL_TABLES["fixator"] is FixatorConfig
+    assert project_module.OPTIONAL_TABLES["rig"] is RigConfig and project_module.OPTIONAL_TABLES["assembly"] is AssemblyConfig
+    assert any(e.startswith("printer.") for e in errors(REFERENCE_TOML + "[printer]\nprofile = 3\n"))
 
 
 def test_optional_tables_absent_are_none():

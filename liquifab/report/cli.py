@@ -95,7 +95,7 @@ def _compare(scan: Path, model_dir: Path, output: Path | None, brick: str | None
 
 def register_report_commands(app: typer.Typer) -> None:
     """Add ``sweep`` and ``compare`` to the ``liquifab`` app (errors and exit codes as in :mod:`liquifab.cli`)."""
-    from liquifab.cli import DebugOption, FileArgument, OutOption, guarded
+    from liquifab.cli_common import DebugOption, FileArgument, OutOption, guarded
 
     @app.command()
     def sweep(file: FileArgument, output: OutOption,

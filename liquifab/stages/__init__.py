@@ -1,6 +1,7 @@
 """The stage registry: each computing step of a build is a :class:`Stage` in ``liquifab/stages/<name>.py``.
 
-A stage module defines ``STAGE = Stage(name=..., help=..., requires=(...), run=...)``. ``run(context)`` writes
+A stage module defines ``STAGE = Stage(name=..., help=..., requires=(...), run=...)`` and is listed in
+:func:`available_stages`. ``run(context)`` writes
 its files into ``context.out_dir`` (the staging folder of the run) and returns a :class:`StageReport` listing
 them (paths relative to ``out_dir``) with the key numbers for ``summary.md``. A user error (bad input, a
 target that cannot be met) raises :class:`StageError`: the run stops and nothing is written. A result that
@@ -12,14 +13,10 @@ Stages hand each other typed results on the :class:`Context`: ``solutions`` (sol
 placed bricks and their :class:`assembly.Plan`), ``fixators`` (fixator, one per variant), and can read the
 reports of the stages before them in ``context.reports``. The plan is the one source of per-step facts (held
 faces, ports, placement): the fixator and rig stages read them from ``context.habitat``, never decide them.
-Modules are imported only when needed; a module that does not exist yet is skipped, an error inside an
-existing module is not hidden.
 """
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +31,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "STAGE_HELP", "STAGE_ORDER", "Context", "Stage", "StageError", "StageReport", "available_stages",
-    "existing_stage_names", "load_stage", "missing_requirements", "resolve", "run_stages",
+    "missing_requirements", "resolve", "run_stages",
 ]
 
 STAGE_ORDER: tuple[str, ...] = ("solve", "plan", "fixator", "rig", "report")
@@ -97,37 +94,13 @@ class Stage:
     run: Callable[[Context], StageReport]
 
 
-def _module_name(name: str) -> str:
-    return f"{__name__}.{name}"
-
-
-def existing_stage_names() -> tuple[str, ...]:
-    """Stages whose module exists in this installation, in build order (found without importing them)."""
-    return tuple(name for name in STAGE_ORDER if importlib.util.find_spec(_module_name(name)) is not None)
-
-
-def load_stage(name: str) -> Stage | None:
-    """Import ``liquifab.stages.<name>`` and return its ``STAGE``; None if the module does not exist."""
-    module_name = _module_name(name)
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as error:
-        if error.name == module_name:
-            return None
-        raise
-    stage = getattr(module, "STAGE", None)
-    if not isinstance(stage, Stage) or stage.name != name:
-        raise TypeError(f"{module_name}.STAGE must be a Stage named {name!r}")
-    return stage
-
-
 def available_stages() -> dict[str, Stage]:
-    """Every stage that exists, by name, in build order."""
-    stages = {}
-    for name in existing_stage_names():
-        stage = load_stage(name)
-        if stage is not None:
-            stages[name] = stage
+    """Every stage, by name, in build order: a static list (the stage modules import their heavy pieces only
+    when they run, so this is cheap)."""
+    from liquifab.stages import fixator, plan, report, rig, solve
+
+    stages = {module.STAGE.name: module.STAGE for module in (solve, plan, fixator, rig, report)}
+    assert tuple(stages) == STAGE_ORDER
     return stages
 
 

@@ -1,4 +1,5 @@
-"""A stand-in liquid body shaped like the solved shell, for fast fixator tests (no solver needed).
+"""Test doubles of the fixators package: a stand-in liquid body shaped like the solved shell, for fast fixator
+tests and benchmarks (no solver needed).
 
 Outer solid: a cylinder of radius ``r_out`` from each ring's face plane to the mid plane, plus a central
 ball; inner cavity: the same with ``r_in`` (cylinders poking out through the face) and a smaller ball.
