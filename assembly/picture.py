@@ -123,6 +123,56 @@ def _exposed_faces(cells: np.ndarray, colours: Sequence) -> tuple[np.ndarray, li
     return np.array(quads), quad_colours
 
 
+def _layer_panel(axes, k: int, positions: np.ndarray, index: np.ndarray, lo: np.ndarray, hi: np.ndarray, cmap, norm,
+                 size_mm: float, cell_pt: float, small_titles: bool) -> None:
+    """Top view of layer ``k``: cells coloured by step, the step number in each (if it fits), integer ticks."""
+    ni, nj = (hi - lo + 1)[:2].tolist()
+    colours = cmap.with_extremes(bad=EMPTY_CELL)
+    extent = (lo[0] - 0.5, hi[0] + 0.5, lo[1] - 0.5, hi[1] + 0.5)
+    in_layer = positions[:, 2] == k
+    cells = np.full((nj, ni), np.nan)
+    cells[positions[in_layer, 1] - lo[1], positions[in_layer, 0] - lo[0]] = index[in_layer]
+    axes.imshow(np.ma.masked_invalid(cells), cmap=colours, norm=norm, origin="lower", interpolation="nearest",
+                extent=extent)
+    axes.set_xticks(_ticks(int(lo[0]), int(hi[0])))
+    axes.set_yticks(_ticks(int(lo[1]), int(hi[1])))
+    if max(ni, nj) <= GRID_LINES_MAX_CELLS:
+        axes.vlines(np.arange(lo[0] + 0.5, hi[0]), extent[2], extent[3], colors="white", linewidth=0.8)
+        axes.hlines(np.arange(lo[1] + 0.5, hi[1]), extent[0], extent[1], colors="white", linewidth=0.8)
+        axes.set_xlim(extent[0], extent[1])
+        axes.set_ylim(extent[2], extent[3])
+    axes.set_xlabel(f"i  (x = i × {size_mm:g} mm)", fontsize=9)
+    axes.set_ylabel(f"j  (y = j × {size_mm:g} mm)", fontsize=9)
+    axes.tick_params(labelsize=8)
+    count, first, last = int(in_layer.sum()), int(index[in_layer].min()), int(index[in_layer].max())
+    number_pt = _number_font(cell_pt, len(str(last)))
+    what = f"1 brick, step {first}" if count == 1 else f"{count} bricks, steps {first}–{last}"
+    note = "" if number_pt is not None else "\n(cells too small for step numbers)"
+    axes.set_title(f"layer k = {k}: {what}{note}", fontsize=9 if small_titles else 10)
+    if number_pt is not None:
+        for (i, j), s in zip(positions[in_layer, :2].tolist(), index[in_layer].tolist(), strict=True):
+            r, g, b, _ = cmap(norm(s))
+            light = 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45
+            axes.text(i, j, str(s), ha="center", va="center", fontsize=number_pt, color="black" if light else "white")
+
+
+def _overview_panel(axes3d, positions: np.ndarray, index: np.ndarray, lo: np.ndarray, hi: np.ndarray, cmap, norm) -> None:
+    """The whole habitat in 3D, only the exposed cube faces drawn, coloured by step."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    dims = (hi - lo + 1).tolist()
+    quads, quad_colours = _exposed_faces(positions - lo, [cmap(norm(x)) for x in index.tolist()])
+    axes3d.add_collection3d(Poly3DCollection(quads, facecolors=quad_colours, edgecolors=(0, 0, 0, 0.25), linewidths=0.3))
+    axes3d.set(xlim=(0, dims[0]), ylim=(0, dims[1]), zlim=(0, dims[2]))
+    axes3d.set_box_aspect(dims, zoom=OVERVIEW_ZOOM)
+    axes3d.set_title("overview", fontsize=10)
+    for axis, d, a, b in zip(("x", "y", "z"), dims, lo.tolist(), hi.tolist(), strict=True):
+        centres = [0.5] if d == 1 else [0.5, d - 0.5]
+        getattr(axes3d, f"set_{axis}ticks")(centres, [str(a)] if d == 1 else [str(a), str(b)])
+        getattr(axes3d, f"set_{axis}label")({"x": "i", "y": "j", "z": "k"}[axis], fontsize=8, labelpad=-8)
+        axes3d.tick_params(axis=axis, labelsize=7, pad=0)
+
+
 def write_build_order_png(path, steps: Sequence[tuple[int, str, tuple[int, int, int]]], size_mm: float) -> Path:
     """Draw ``steps`` (``(step index, brick name, lattice position (i, j, k))``, bricks of ``size_mm``) into the PNG
     at ``path``; return the path.
@@ -136,7 +186,6 @@ def write_build_order_png(path, steps: Sequence[tuple[int, str, tuple[int, int, 
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     path = Path(path)
     steps = [(int(index), str(brick), tuple(int(c) for c in position)) for index, brick, position in steps]
@@ -172,53 +221,16 @@ def write_build_order_png(path, steps: Sequence[tuple[int, str, tuple[int, int, 
     figure.suptitle(title, fontsize=13, y=1 - 0.15 / height, va="top")
     # step numbers sized to the cells: the panel box, shrunk to the lattice's aspect (equal scales)
     cell_pt = min(panel_w / ni, panel_h / nj) * 72.0
-    colours = cmap.with_extremes(bad=EMPTY_CELL)
-    extent = (lo[0] - 0.5, hi[0] + 0.5, lo[1] - 0.5, hi[1] + 0.5)
     for slot, k in enumerate(shown):
-        axes = figure.add_axes(box(slot))
-        in_layer = positions[:, 2] == k
-        cells = np.full((nj, ni), np.nan)
-        cells[positions[in_layer, 1] - lo[1], positions[in_layer, 0] - lo[0]] = index[in_layer]
-        axes.imshow(np.ma.masked_invalid(cells), cmap=colours, norm=norm, origin="lower", interpolation="nearest",
-                    extent=extent)
-        axes.set_xticks(_ticks(int(lo[0]), int(hi[0])))
-        axes.set_yticks(_ticks(int(lo[1]), int(hi[1])))
-        if max(ni, nj) <= GRID_LINES_MAX_CELLS:
-            axes.vlines(np.arange(lo[0] + 0.5, hi[0]), extent[2], extent[3], colors="white", linewidth=0.8)
-            axes.hlines(np.arange(lo[1] + 0.5, hi[1]), extent[0], extent[1], colors="white", linewidth=0.8)
-            axes.set_xlim(extent[0], extent[1])
-            axes.set_ylim(extent[2], extent[3])
-        axes.set_xlabel(f"i  (x = i × {size_mm:g} mm)", fontsize=9)
-        axes.set_ylabel(f"j  (y = j × {size_mm:g} mm)", fontsize=9)
-        axes.tick_params(labelsize=8)
-        count, first, last = int(in_layer.sum()), int(index[in_layer].min()), int(index[in_layer].max())
-        number_pt = _number_font(cell_pt, len(str(last)))
-        what = f"1 brick, step {first}" if count == 1 else f"{count} bricks, steps {first}–{last}"
-        note = "" if number_pt is not None else "\n(cells too small for step numbers)"
-        axes.set_title(f"layer k = {k}: {what}{note}", fontsize=10 if columns <= COLUMNS else 9)
-        if number_pt is not None:
-            for (i, j), s in zip(positions[in_layer, :2].tolist(), index[in_layer].tolist(), strict=True):
-                r, g, b, _ = cmap(norm(s))
-                light = 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45
-                axes.text(i, j, str(s), ha="center", va="center", fontsize=number_pt, color="black" if light else "white")
+        _layer_panel(figure.add_axes(box(slot)), k, positions, index, lo, hi, cmap, norm, size_mm, cell_pt,
+                     small_titles=columns > COLUMNS)
     top, bottom = box(0), box(len(shown) - 1)
     bar = figure.add_axes([1 - (MARGIN_RIGHT_IN - 0.25) / width, bottom[1], 0.18 / width, top[1] + top[3] - bottom[1]])
     colourbar = figure.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=bar, label="step")
     colourbar.locator = MaxNLocator(integer=True)
     colourbar.update_ticks()
     if overview:
-        axes3d = figure.add_axes(box(len(shown)), projection="3d")
-        dims = (hi - lo + 1).tolist()
-        quads, quad_colours = _exposed_faces(positions - lo, [cmap(norm(x)) for x in index.tolist()])
-        axes3d.add_collection3d(Poly3DCollection(quads, facecolors=quad_colours, edgecolors=(0, 0, 0, 0.25), linewidths=0.3))
-        axes3d.set(xlim=(0, dims[0]), ylim=(0, dims[1]), zlim=(0, dims[2]))
-        axes3d.set_box_aspect(dims, zoom=OVERVIEW_ZOOM)
-        axes3d.set_title("overview", fontsize=10)
-        for axis, d, a, b in zip(("x", "y", "z"), dims, lo.tolist(), hi.tolist(), strict=True):
-            centres = [0.5] if d == 1 else [0.5, d - 0.5]
-            getattr(axes3d, f"set_{axis}ticks")(centres, [str(a)] if d == 1 else [str(a), str(b)])
-            getattr(axes3d, f"set_{axis}label")({"x": "i", "y": "j", "z": "k"}[axis], fontsize=8, labelpad=-8)
-            axes3d.tick_params(axis=axis, labelsize=7, pad=0)
+        _overview_panel(figure.add_axes(box(len(shown)), projection="3d"), positions, index, lo, hi, cmap, norm)
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
     return _write_atomically(path, buffer.getvalue())

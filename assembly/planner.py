@@ -287,23 +287,41 @@ class _Grid:
         return (int(x + self.lo[0]), int(y + self.lo[1]), int(z + self.lo[2]))
 
 
-def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: int,
-          port_faces: Sequence[frozenset] | None = None) -> list[_Removal]:
-    """Removal order (last-built first). ``tie[b]``: forward tie-break key (smaller builds earlier).
-    ``port_faces[b]``: the faces of brick b whose rings can carry the UV port (default: every ring face)."""
-    n = len(lattice.positions)
-    occupied = bytearray(grid.initial_occupied.tobytes())
-    reached = bytearray(grid.initial_reached.tobytes())
-    brick_at = {c: b for b, c in enumerate(grid.cell)}
-    ring_faces, bonds, cell, steps = lattice.ring_faces, lattice.bonds, grid.cell, grid.steps
-    port_faces = port_faces or ring_faces
-    removed = bytearray(n)
-    remaining = n
+class _Peeling:
+    """One peeling of the structure (see the module docstring): removal order, last-built brick first.
 
-    def distances() -> list[int]:
-        dist = [-1] * n
-        dist[root] = 0
-        queue = deque([root])
+    ``tie[b]``: forward tie-break key (smaller builds earlier); ``port_faces[b]``: the faces of brick b whose rings
+    can carry the UV port (default: every ring face); ``need``: how many such free reachable faces a brick needs.
+    """
+
+    def __init__(self, lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: int,
+                 port_faces: Sequence[frozenset] | None = None):
+        n = len(lattice.positions)
+        self.lattice, self.grid, self.root, self.need, self.n = lattice, grid, root, need, n
+        self.port_faces = port_faces or lattice.ring_faces
+        self.occupied = bytearray(grid.initial_occupied.tobytes())
+        self.reached = bytearray(grid.initial_reached.tobytes())
+        self.brick_at = {c: b for b, c in enumerate(grid.cell)}
+        self.removed = bytearray(n)
+        self.remaining = n
+        self.dist = self._distances()
+        self.parents = self._parent_counts()
+        # open_count[b]: port faces of b that are free and reachable now (monotone: only grows)
+        self.open_count = [sum(1 for f in self.port_faces[b] if self.reached[grid.cell[b] + grid.steps[f]])
+                           for b in range(n)]
+        self.heap: list[tuple] = []
+        self.waiting: dict[int, list[int]] = {}
+        # pop order = removal order = reverse build order: farthest from the root first, then the largest tie key
+        self.back = [tuple(-x for x in t) for t in tie]
+        for b in range(n):
+            if self.open_count[b] >= need:
+                self._push(b)
+
+    def _distances(self) -> list[int]:
+        bonds, removed = self.lattice.bonds, self.removed
+        dist = [-1] * self.n
+        dist[self.root] = 0
+        queue = deque([self.root])
         while queue:
             b = queue.popleft()
             for _, nb in bonds[b]:
@@ -312,125 +330,126 @@ def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: 
                     queue.append(nb)
         return dist
 
-    dist = distances()
+    def _parent_counts(self) -> list[int]:
+        bonds, removed, dist = self.lattice.bonds, self.removed, self.dist
+        return [sum(1 for _, nb in bonds[b] if not removed[nb] and dist[nb] == dist[b] - 1) for b in range(self.n)]
 
-    def parent_counts() -> list[int]:
-        return [sum(1 for _, nb in bonds[b] if not removed[nb] and dist[nb] == dist[b] - 1) for b in range(n)]
+    def _push(self, b: int) -> None:
+        if b != self.root and not self.removed[b]:
+            heapq.heappush(self.heap, (-self.dist[b], self.back[b], b))
 
-    parents = parent_counts()
-    # open[b]: ring faces of b that are free and reachable now (monotone: only grows)
-    open_count = [sum(1 for f in port_faces[b] if reached[cell[b] + steps[f]]) for b in range(n)]
-    heap: list[tuple] = []
-    waiting: dict[int, list[int]] = {}
-
-    # pop order = removal order = reverse build order: farthest from the root first, then the largest tie key
-    back = [tuple(-x for x in t) for t in tie]
-
-    def push(b: int) -> None:
-        if b != root and not removed[b]:
-            heapq.heappush(heap, (-dist[b], back[b], b))
-
-    for b in range(n):
-        if open_count[b] >= need:
-            push(b)
-
-    def safe(b: int) -> int | None:
+    def _safe(self, b: int) -> int | None:
         """None if removing b keeps the BFS-parent invariant, else a child blocking it."""
-        d = dist[b] + 1
-        for _, nb in bonds[b]:
-            if not removed[nb] and dist[nb] == d and parents[nb] < 2:
+        d = self.dist[b] + 1
+        for _, nb in self.lattice.bonds[b]:
+            if not self.removed[nb] and self.dist[nb] == d and self.parents[nb] < 2:
                 return nb
         return None
 
-    def connected_without(b: int) -> bool:
-        start = root
-        seen = {start, b}
-        stack = [start]
+    def _connected_without(self, b: int) -> bool:
+        seen = {self.root, b}
+        stack = [self.root]
         count = 1
         while stack:
             x = stack.pop()
-            for _, nb in bonds[x]:
-                if nb not in seen and not removed[nb]:
+            for _, nb in self.lattice.bonds[x]:
+                if nb not in seen and not self.removed[nb]:
                     seen.add(nb)
                     count += 1
                     stack.append(nb)
-        return count == remaining - 1
+        return count == self.remaining - 1
 
-    def remove(b: int) -> _Removal:
-        nonlocal remaining
-        c = cell[b]
-        cured = tuple((f, nb) for f, nb in bonds[b] if not removed[nb])
+    def _remove(self, b: int) -> _Removal:
+        lattice, grid, occupied, reached, removed = self.lattice, self.grid, self.occupied, self.reached, self.removed
+        steps = grid.steps
+        c = grid.cell[b]
+        cured = tuple((f, nb) for f, nb in lattice.bonds[b] if not removed[nb])
         cured_faces = {f for f, _ in cured}
-        held = tuple(f for f in Face if f in ring_faces[b] and f not in cured_faces)
+        held = tuple(f for f in Face if f in lattice.ring_faces[b] and f not in cured_faces)
         ports = tuple(f for f in held if reached[c + steps[f]])
         enclosed = tuple(f for f in held if not reached[c + steps[f]])
         against = tuple(f for f in Face if occupied[c + steps[f]])
         removed[b] = 1
-        remaining -= 1
+        self.remaining -= 1
         occupied[c] = 0
-        d = dist[b] + 1
-        for _, nb in bonds[b]:
-            if not removed[nb] and dist[nb] == d:
-                parents[nb] -= 1
+        d = self.dist[b] + 1
+        for _, nb in lattice.bonds[b]:
+            if not removed[nb] and self.dist[nb] == d:
+                self.parents[nb] -= 1
         if any(reached[c + s] for s in steps.values()):
-            reached[c] = 1
-            queue = [c]
-            while queue:
-                x = queue.pop()
-                for f, s in steps.items():
-                    y = x + s
-                    if occupied[y]:
-                        nb = brick_at[y]
-                        if f.opposite in port_faces[nb]:
-                            open_count[nb] += 1
-                            if open_count[nb] == need:
-                                push(nb)
-                    elif not reached[y]:
-                        reached[y] = 1
-                        queue.append(y)
-        for w in waiting.pop(b, ()):
-            push(w)
+            self._open_pocket(c)
+        for w in self.waiting.pop(b, ()):
+            self._push(w)
         return _Removal(b, cured, held, ports, enclosed, against)
 
-    order: list[_Removal] = []
-    while remaining > 1:
-        chosen = None
-        while heap:
-            _, _, b = heapq.heappop(heap)
-            if removed[b]:
+    def _open_pocket(self, c: int) -> None:
+        """Cell c just emptied next to the outside: flood the pocket it opens, counting newly reachable port faces."""
+        occupied, reached, steps = self.occupied, self.reached, self.grid.steps
+        reached[c] = 1
+        queue = [c]
+        while queue:
+            x = queue.pop()
+            for f, s in steps.items():
+                y = x + s
+                if occupied[y]:
+                    nb = self.brick_at[y]
+                    if f.opposite in self.port_faces[nb]:
+                        self.open_count[nb] += 1
+                        if self.open_count[nb] == self.need:
+                            self._push(nb)
+                elif not reached[y]:
+                    reached[y] = 1
+                    queue.append(y)
+
+    def _next(self) -> int | None:
+        """The next brick the O(1) parent test lets go, parking the others behind the child that blocks them."""
+        while self.heap:
+            _, _, b = heapq.heappop(self.heap)
+            if self.removed[b]:
                 continue
-            blocker = safe(b)
+            blocker = self._safe(b)
             if blocker is None:
-                chosen = b
-                break
-            waiting.setdefault(blocker, []).append(b)
-        if chosen is None:
-            # exact test on every candidate left waiting (rare): the invariant is conservative
-            candidates = sorted({w for ws in waiting.values() for w in ws if not removed[w]},
-                                key=lambda w: (-dist[w], back[w], w))
-            for w in candidates:
-                if connected_without(w):
-                    chosen = w
-                    break
+                return b
+            self.waiting.setdefault(blocker, []).append(b)
+        return None
+
+    def _exact_next(self) -> int:
+        """The exact connectivity test on every brick left waiting (rare: the parent test is conservative)."""
+        candidates = sorted({w for ws in self.waiting.values() for w in ws if not self.removed[w]},
+                            key=lambda w: (-self.dist[w], self.back[w], w))
+        for w in candidates:
+            if self._connected_without(w):
+                return w
+        reasons = {b: "articulation" if self.open_count[b] >= self.need else "ports"
+                   for b in range(self.n) if not self.removed[b] and b != self.root}
+        raise _Stuck([b for b in range(self.n) if not self.removed[b]], reasons)
+
+    def _restart(self) -> None:
+        self.dist = self._distances()
+        self.parents = self._parent_counts()
+        self.waiting.clear()
+        self.heap = []
+        for b in range(self.n):
+            if not self.removed[b] and self.open_count[b] >= self.need:
+                self._push(b)
+
+    def run(self) -> list[_Removal]:
+        order: list[_Removal] = []
+        while self.remaining > 1:
+            chosen = self._next()
             if chosen is None:
-                reasons = {}
-                for b in range(n):
-                    if removed[b] or b == root:
-                        continue
-                    reasons[b] = "articulation" if open_count[b] >= need else "ports"
-                raise _Stuck([b for b in range(n) if not removed[b]], reasons)
-            order.append(remove(chosen))
-            dist = distances()
-            parents = parent_counts()
-            waiting.clear()
-            heap = []
-            for b in range(n):
-                if not removed[b] and open_count[b] >= need:
-                    push(b)
-            continue
-        order.append(remove(chosen))
-    order.append(remove(root))
-    return order
+                order.append(self._remove(self._exact_next()))
+                self._restart()
+                continue
+            order.append(self._remove(chosen))
+        order.append(self._remove(self.root))
+        return order
+
+
+def _peel(lattice: Lattice, grid: _Grid, root: int, tie: Sequence[tuple], need: int,
+          port_faces: Sequence[frozenset] | None = None) -> list[_Removal]:
+    """Removal order (last-built first); see :class:`_Peeling`."""
+    return _Peeling(lattice, grid, root, tie, need, port_faces).run()
 
 
 # --------------------------------------------------------------------------------------------- planning
@@ -551,44 +570,31 @@ def _describe_block(lattice: Lattice, grid: _Grid, remaining: list[int], b: int,
     return f"brick {who(pl)}: no free ring face reachable from outside for the inlet and UV port — " + "; ".join(parts)
 
 
-def plan(placements: Sequence, *, ports: PortPreferences | None = None, tolerance_mm: float = 0.01,
-         first_brick: str | None = None, lattice: Lattice | None = None,
-         requirements: PortRequirements | None = None) -> Plan:
-    """Check compatibility and find a build order (see the module docstring).
-
-    ``placements``: objects with ``.name``, ``.position`` (3 ints) and ``.spec`` (:class:`BrickSpec`).
-    ``requirements``: what a ring must offer to carry the UV port or the inlet (default: any ring).
-    Raises :class:`AssemblyError` for incompatible faces, disconnected or overlapping bricks, when no
-    order works (naming the brick that blocks and why) and when a step would hold a ring towards an enclosed
-    cavity (its fixator part could not be taken out).
-    """
-    ports = ports or PortPreferences()
-    requirements = requirements or PortRequirements()
-    lattice = lattice or check_compatibility(placements, tolerance_mm=tolerance_mm)
-    n = len(lattice.positions)
-    need = 2 if ports.distinct else 1
-    grid = _Grid(lattice)
-    symmetry = _Symmetry(lattice.specs)
-    positions = lattice.positions
+def _roots(lattice: Lattice, first_brick: str | None) -> list[tuple[str, int]]:
+    """Candidate first bricks: the configured one, else the lowest corner brick and the one nearest the centroid."""
+    positions, n = lattice.positions, len(lattice.positions)
     names = [pl.name for pl in lattice.placements]
-
-    uv_faces = _uv_faces(lattice, requirements)
-    # candidate first bricks
-    roots: list[tuple[str, int]] = []
     if first_brick is not None:
         if first_brick not in names:
             raise AssemblyError(f"first_brick: no brick named {first_brick!r}")
-        roots.append(("the configured first brick", names.index(first_brick)))
-    else:
-        centroid = tuple(sum(p[i] for p in positions) / n for i in range(3))
-        central = min(range(n), key=lambda b: (sum((positions[b][i] - centroid[i]) ** 2 for i in range(3)), positions[b]))
-        low = min(range(n), key=lambda b: (positions[b][2], positions[b][1], positions[b][0]))
-        for label, b in (("the lowest corner brick (min z, y, x)", low), ("the brick nearest the centroid", central)):
-            if b not in [r for _, r in roots]:
-                roots.append((label, b))
+        return [("the configured first brick", names.index(first_brick))]
+    roots: list[tuple[str, int]] = []
+    centroid = tuple(sum(p[i] for p in positions) / n for i in range(3))
+    central = min(range(n), key=lambda b: (sum((positions[b][i] - centroid[i]) ** 2 for i in range(3)), positions[b]))
+    low = min(range(n), key=lambda b: (positions[b][2], positions[b][1], positions[b][0]))
+    for label, b in (("the lowest corner brick (min z, y, x)", low), ("the brick nearest the centroid", central)):
+        if b not in [r for _, r in roots]:
+            roots.append((label, b))
+    return roots
+
+
+def _candidate_orders(lattice: Lattice, grid: _Grid, roots, need: int, uv_faces) -> list[tuple]:
+    """Every peeling that works, as ``(root label, root, tie label, removals)``; AssemblyError naming the blocking
+    bricks when none does."""
+    positions = lattice.positions
+    names = [pl.name for pl in lattice.placements]
     ties = (("by z, y, x", [(p[2], p[1], p[0]) for p in positions]),
             ("by x, y, z", [p for p in positions]))
-
     results = []
     stuck: _Stuck | None = None
     for root_label, root in roots:
@@ -599,17 +605,20 @@ def plan(placements: Sequence, *, ports: PortPreferences | None = None, toleranc
                 stuck = stuck or error
                 continue
             results.append((root_label, root, tie_label, removals))
-    if not results:
-        assert stuck is not None
-        blocking = sorted(stuck.reasons, key=lambda b: (stuck.reasons[b] != "ports", positions[b]))
-        shown = [_describe_block(lattice, grid, stuck.remaining, b, stuck.reasons[b]) for b in blocking[:6]]
-        names_left = ", ".join(f"'{names[b]}'" for b in stuck.remaining[:8]) + (" …" if len(stuck.remaining) > 8 else "")
-        head = (f"no build order: among the {len(stuck.remaining)} brick(s) {names_left}, whichever is built last "
-                f"cannot be built — it would be enclosed or cut off. Blocking: "
-                f"{who(lattice.placements[blocking[0]]) if blocking else who(lattice.placements[stuck.remaining[0]])}")
-        raise AssemblyError([head] + shown, tuple(names[b] for b in blocking[:6]))
+    if results:
+        return results
+    assert stuck is not None
+    blocking = sorted(stuck.reasons, key=lambda b: (stuck.reasons[b] != "ports", positions[b]))
+    shown = [_describe_block(lattice, grid, stuck.remaining, b, stuck.reasons[b]) for b in blocking[:6]]
+    names_left = ", ".join(f"'{names[b]}'" for b in stuck.remaining[:8]) + (" …" if len(stuck.remaining) > 8 else "")
+    head = (f"no build order: among the {len(stuck.remaining)} brick(s) {names_left}, whichever is built last "
+            f"cannot be built — it would be enclosed or cut off. Blocking: "
+            f"{who(lattice.placements[blocking[0]]) if blocking else who(lattice.placements[stuck.remaining[0]])}")
+    raise AssemblyError([head] + shown, tuple(names[b] for b in blocking[:6]))
 
-    ranked = ports.ranked()
+
+def _score(lattice: Lattice, symmetry: _Symmetry, results: list[tuple]) -> list[dict]:
+    names = [pl.name for pl in lattice.placements]
     scored = []
     for c, (root_label, root, tie_label, removals) in enumerate(results):
         variants: dict[tuple, int] = {}
@@ -621,6 +630,11 @@ def plan(placements: Sequence, *, ports: PortPreferences | None = None, toleranc
         scored.append({"candidate": c, "first_brick": names[root], "first_brick_rule": root_label,
                        "tie_break": tie_label, "fixator_variants": len(variants), "steps_with_two_port_faces": two,
                        "reachable_port_faces": total})
+    return scored
+
+
+def _choose(lattice: Lattice, scored: list[dict], results: list[tuple]) -> tuple[dict, list[str]]:
+    """The best candidate by the ranking rules, and the rules written out with the one that decided."""
     best = min(scored, key=lambda s: (s["fixator_variants"], -s["steps_with_two_port_faces"],
                                       -s["reachable_port_faces"], s["candidate"]))
     rules = ["required: every brick after the first attaches to a cured brick through matching rings; its inlet and "
@@ -644,10 +658,33 @@ def plan(placements: Sequence, *, ports: PortPreferences | None = None, toleranc
         rules.append(f"tie-break: first of {len(pool)} equal candidates in the fixed order (first brick, then order)")
     rules.append(f"chosen: first brick {who(lattice.placements[results[best['candidate']][1]])} "
                  f"({best['first_brick_rule']}); bricks built outward by bond distance from it, ties {best['tie_break']}")
+    return best, rules
 
-    removals = results[best["candidate"]][3]
-    steps, variants = _steps(lattice, symmetry, removals, ranked, requirements)
-    notes: list[str] = []
+
+def plan(placements: Sequence, *, ports: PortPreferences | None = None, tolerance_mm: float = 0.01,
+         first_brick: str | None = None, lattice: Lattice | None = None,
+         requirements: PortRequirements | None = None) -> Plan:
+    """Check compatibility and find a build order (see the module docstring).
+
+    ``placements``: objects with ``.name``, ``.position`` (3 ints) and ``.spec`` (:class:`BrickSpec`).
+    ``requirements``: what a ring must offer to carry the UV port or the inlet (default: any ring).
+    Raises :class:`AssemblyError` for incompatible faces, disconnected or overlapping bricks, when no
+    order works (naming the brick that blocks and why) and when a step would hold a ring towards an enclosed
+    cavity (its fixator part could not be taken out).
+
+        >>> plan(grid(reference, 3, 3, 3)).steps[1].ports
+        Ports(inlet='+x#0', inflation='-z#0', illumination='+z#0')
+    """
+    ports = ports or PortPreferences()
+    requirements = requirements or PortRequirements()
+    lattice = lattice or check_compatibility(placements, tolerance_mm=tolerance_mm)
+    grid = _Grid(lattice)
+    symmetry = _Symmetry(lattice.specs)
+    results = _candidate_orders(lattice, grid, _roots(lattice, first_brick), 2 if ports.distinct else 1,
+                                _uv_faces(lattice, requirements))
+    scored = _score(lattice, symmetry, results)
+    best, rules = _choose(lattice, scored, results)
+    steps, variants = _steps(lattice, symmetry, results[best["candidate"]][3], ports.ranked(), requirements)
     enclosed_steps = [s for s in steps if s.enclosed_held_faces]
     if enclosed_steps:
         raise AssemblyError([
@@ -657,4 +694,4 @@ def plan(placements: Sequence, *, ports: PortPreferences | None = None, toleranc
             for s in enclosed_steps], tuple(s.brick for s in enclosed_steps))
     keys = tuple(dict.fromkeys(s.canonical_key for s in steps))
     return Plan(steps=tuple(steps), rules=tuple(rules), fixator_variants=len(variants), variants=variants,
-                size=lattice.size, candidates=tuple(scored), notes=tuple(notes), canonical_keys=keys)
+                size=lattice.size, candidates=tuple(scored), notes=(), canonical_keys=keys)

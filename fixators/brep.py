@@ -189,44 +189,31 @@ def clean_mesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.
     return V, F
 
 
-def mesh_solid(vertices: np.ndarray, faces: np.ndarray) -> bd.Solid:
-    """The exact B-rep solid bounded by a closed triangle mesh: one planar face per triangle, shared edges.
-
-    ``vertices (n, 3)`` mm, ``faces (m, 3)`` vertex indices, closed and consistently oriented (either way round:
-    the solid comes out outward, with positive volume). Degenerate triangles are removed by :func:`clean_mesh`
-    (ValueError if the mesh is not closed). Each edge-connected part of the mesh becomes one shell of the solid: one
-    outward part and any number of inward ones (cavities); several outward parts (separate bodies) are a ValueError.
-    Returns a ``build123d.Solid`` that passes ``BRepCheck_Analyzer`` (:func:`solid_is_valid`).
-
-    ```python
-    body = mesh_solid(solution.vertices, solution.liquid_faces)
-    body.volume        # == trimesh.Trimesh(solution.vertices, solution.liquid_faces).volume to ~1e-12
-    ```
-    """
-    import build123d as bd
-    from OCP.BRep import BRep_Builder
-    from OCP.Geom import Geom_Line, Geom_Plane
-    from OCP.gp import gp_Dir, gp_Pnt
+def _brep_vertices(builder, V: np.ndarray) -> tuple[list, list, list]:
+    """One OCP vertex per mesh vertex, with its forward and reversed orientations (edge start and end)."""
+    from OCP.gp import gp_Pnt
     from OCP.TopAbs import TopAbs_FORWARD, TopAbs_REVERSED
-    from OCP.TopoDS import TopoDS_Edge, TopoDS_Face, TopoDS_Shell, TopoDS_Solid, TopoDS_Vertex, TopoDS_Wire
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
+    from OCP.TopoDS import TopoDS_Vertex
 
-    V, F = clean_mesh(vertices, faces)
-    n = len(V)
-    tol = VERTEX_TOLERANCE_MM
-    builder = BRep_Builder()
-
-    # vertices, once each
     points, first, last = [], [], []
     for x, y, z in V.tolist():
         v = TopoDS_Vertex()
-        builder.MakeVertex(v, gp_Pnt(x, y, z), tol)
+        builder.MakeVertex(v, gp_Pnt(x, y, z), VERTEX_TOLERANCE_MM)
         points.append(v)
         first.append(v.Oriented(TopAbs_FORWARD))
         last.append(v.Oriented(TopAbs_REVERSED))
+    return points, first, last
 
-    # edges, once each: a line from the lower to the higher vertex index, parameter = arc length
+
+def _brep_edges(builder, V: np.ndarray, F: np.ndarray, vertices: tuple[list, list, list]):
+    """One OCP line edge per mesh edge (from the lower to the higher vertex index, parameter = arc length), and for
+    each face side the edge it uses and whether it runs forwards."""
+    from OCP.Geom import Geom_Line
+    from OCP.gp import gp_Dir, gp_Pnt
+    from OCP.TopoDS import TopoDS_Edge
+
+    points, first, last = vertices
+    n, tol = len(V), VERTEX_TOLERANCE_MM
     sides = np.stack([F, np.roll(F, -1, axis=1)], axis=2)          # (m, 3, 2): directed side k of each face
     lo, hi = sides.min(axis=2), sides.max(axis=2)
     keys, side_edge = np.unique((lo * n + hi).ravel(), return_inverse=True)
@@ -248,19 +235,57 @@ def mesh_solid(vertices: np.ndarray, faces: np.ndarray) -> bd.Solid:
         builder.UpdateVertex(points[b], L, e, tol)
         edges.append(e)
         reversed_edges.append(e.Reversed())
+    return edges, reversed_edges, side_edge, forward, (ea, eb)
 
-    # faces: a plane through the first vertex with the outward normal, bounded by a wire of three shared edges
-    p = V[F]
-    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    normal /= np.linalg.norm(normal, axis=1)[:, None]
-    graph = coo_matrix((np.ones(len(keys)), (ea, eb)), shape=(n, n))
+
+def _shell_parts(V: np.ndarray, F: np.ndarray, edge_ends) -> tuple[int, np.ndarray]:
+    """The edge-connected parts of the mesh (one shell each) and the part of every face; ValueError for more than
+    one outward part (separate bodies)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ea, eb = edge_ends
+    n = len(V)
+    graph = coo_matrix((np.ones(len(ea)), (ea, eb)), shape=(n, n))
     count, component = connected_components(graph, directed=False)
     part_of_face = component[F[:, 0]]
     if count > 1:
+        p = V[F]
         signed = np.bincount(part_of_face, np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])), minlength=count)
         if (signed > 0).sum() > 1:
             raise ValueError(f"mesh: {int((signed > 0).sum())} separate bodies: one solid has one outer shell "
                              "(split the mesh and convert each body)")
+    return count, part_of_face
+
+
+def mesh_solid(vertices: np.ndarray, faces: np.ndarray) -> bd.Solid:
+    """The exact B-rep solid bounded by a closed triangle mesh: one planar face per triangle, shared edges.
+
+    ``vertices (n, 3)`` mm, ``faces (m, 3)`` vertex indices, closed and consistently oriented (either way round:
+    the solid comes out outward, with positive volume). Degenerate triangles are removed by :func:`clean_mesh`
+    (ValueError if the mesh is not closed). Each edge-connected part of the mesh becomes one shell of the solid: one
+    outward part and any number of inward ones (cavities); several outward parts (separate bodies) are a ValueError.
+    Returns a ``build123d.Solid`` that passes ``BRepCheck_Analyzer`` (:func:`solid_is_valid`).
+
+    ```python
+    body = mesh_solid(solution.vertices, solution.liquid_faces)
+    body.volume        # == trimesh.Trimesh(solution.vertices, solution.liquid_faces).volume to ~1e-12
+    ```
+    """
+    import build123d as bd
+    from OCP.BRep import BRep_Builder
+    from OCP.Geom import Geom_Plane
+    from OCP.gp import gp_Dir, gp_Pnt
+    from OCP.TopoDS import TopoDS_Face, TopoDS_Shell, TopoDS_Solid, TopoDS_Wire
+
+    V, F = clean_mesh(vertices, faces)
+    builder = BRep_Builder()
+    edges, reversed_edges, side_edge, forward, edge_ends = _brep_edges(builder, V, F, _brep_vertices(builder, V))
+    # faces: a plane through the first vertex with the outward normal, bounded by a wire of three shared edges
+    p = V[F]
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    count, part_of_face = _shell_parts(V, F, edge_ends)
     shells = []
     for _ in range(count):
         shell = TopoDS_Shell()
@@ -275,7 +300,7 @@ def mesh_solid(vertices: np.ndarray, faces: np.ndarray) -> bd.Solid:
         builder.Add(wire, edges[s2] if f2 else reversed_edges[s2])
         wire.Closed(True)
         face = TopoDS_Face()
-        builder.MakeFace(face, Geom_Plane(gp_Pnt(px, py, pz), gp_Dir(nx, ny, nz)), tol)
+        builder.MakeFace(face, Geom_Plane(gp_Pnt(px, py, pz), gp_Dir(nx, ny, nz)), VERTEX_TOLERANCE_MM)
         builder.Add(face, wire)
         builder.Add(shells[part], face)
     solid = TopoDS_Solid()

@@ -161,14 +161,23 @@ def port_ring_limits(printer: PrinterSettings, config: FixatorConfig) -> tuple[f
     return min_r_in, min_width
 
 
-def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces=None,
-                against_cured=()) -> Layout:
-    """Dimensions and port assignment of one fixator. ``held_faces``: faces whose rings it holds (default: every
-    face with rings); ``against_cured``: faces touching a cured brick, where it has no part at all."""
-    if spec.model != "shell":
-        raise FixatorError("fixator: the fixator holds shell-model rings (r_in, r_out); this brick uses the sheet model")
-    geos = list(spec.ring_geometries())
-    all_labels = [g.label for g in geos]
+@dataclass(frozen=True)
+class _Dims:
+    """The section dimensions every ring and panel of one fixator shares (mm)."""
+
+    half: float      # half the cube side
+    c: float         # flange height above the face plane
+    s: float         # panel thickness
+    f: float         # flange (tab) thickness
+    a: float         # knife-lip inset, KNIFE_HEIGHT_MM × tan(KNIFE_ANGLE_DEG)
+    wall: float      # printer minimum wall
+    clr: float       # printer clearance
+    insert_r: float  # heat-set insert hole radius
+    head_r: float    # screw head radius
+    boss_r: float    # fitting boss radius
+
+
+def _held_and_against(spec: BrickSpec, held_faces, against_cured) -> tuple[tuple[Face, ...], tuple[Face, ...]]:
     if held_faces is None:
         held = tuple(spec.faces_with_rings)
     else:
@@ -184,26 +193,32 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
     if set(held) & set(against):
         raise FixatorError(f"fixator.held_faces: {' '.join(f.value for f in held if f in against)} is against a cured "
                            f"brick: the cured ring is the boundary there, the fixator cannot hold it")
-    held_geos = [g for g in geos if g.face in held]
-    fastener = fastener_table()[config.fastener]
-    oring = oring_table()[config.oring_cord_mm]
-    margin = config.clearance_margin_mm
+    return held, against
+
+
+def _dimensions(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, fastener: dict) -> _Dims:
     wall = printer.min_wall_mm
-    clr = printer.clearance_mm
-    c = max(margin + 0.5, KNIFE_HEIGHT_MM + wall, 2.0)
+    c = max(config.clearance_margin_mm + 0.5, KNIFE_HEIGHT_MM + wall, 2.0)
     s = config.panel_thickness_mm
-    f = config.flange_thickness_mm
-    a = KNIFE_HEIGHT_MM * math.tan(math.radians(KNIFE_ANGLE_DEG))
-    pin_zone = config.pin_zone_mm if config.pin_zone_mm is not None else c * math.sqrt(2.0) + 0.5
-    half = spec.size / 2.0
     if s < fastener["insert_hole_mm"] + 2 * wall:
         raise FixatorError(f"fixator.panel_thickness_mm: {s:g} mm cannot hold {config.fastener} inserts; must be ≥ "
                            f"{fastener['insert_hole_mm'] + 2 * wall:g} mm (insert hole + 2 × min wall)")
     if config.rim_width_mm < fastener["insert_length_mm"] + wall:
         raise FixatorError(f"fixator.rim_width_mm: {config.rim_width_mm:g} mm is shorter than a {config.fastener} insert; "
                            f"must be ≥ {fastener['insert_length_mm'] + wall:g} mm")
+    d_in = config.inlet_channel_diameter_mm
+    boss_r = 4.0 if config.fitting == "luer-lock" else max(config.hose_inner_diameter_mm, d_in + 2 * wall) / 2 + 0.6
+    return _Dims(half=spec.size / 2.0, c=c, s=s, f=config.flange_thickness_mm,
+                 a=KNIFE_HEIGHT_MM * math.tan(math.radians(KNIFE_ANGLE_DEG)), wall=wall, clr=printer.clearance_mm,
+                 insert_r=fastener["insert_hole_mm"] / 2.0, head_r=fastener["head_diameter_mm"] / 2.0, boss_r=boss_r)
 
-    # Port assignment.
+
+def _assign_ports(config: FixatorConfig, geos: list[RingGeometry], held_geos: list[RingGeometry],
+                  dims: _Dims) -> dict[str, str]:
+    """Inlet, illumination and inflation rings: the configured ones (checked), else chosen here; the UV source
+    must pass the illumination ring and the inlet channel fit the inlet ring."""
+    all_labels = [g.label for g in geos]
+    clr = dims.clr
     inlet = _resolve_label("inlet_ring", config.inlet_ring, held_geos, all_labels) or held_geos[0].label
     illum = _resolve_label("illumination_ring", config.illumination_ring, held_geos, all_labels)
     if illum is None:
@@ -221,84 +236,97 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
         opposite = [g for g in held_geos if g.face == g_ill.face.opposite]
         others = [g for g in held_geos if g.label != illum]
         infl = (opposite or others or [g_ill])[0].label
-    ports = {"inlet": inlet, "illumination": illum, "inflation": infl}
-
-    # Inlet channel fits the inlet ring's annulus.
     g_in = by_label[inlet]
     d_in = config.inlet_channel_diameter_mm
-    tube = (g_in.r_out - g_in.r_in) - 2 * a
-    if tube < d_in + 2 * wall:
+    tube = (g_in.r_out - g_in.r_in) - 2 * dims.a
+    if tube < d_in + 2 * dims.wall:
         raise FixatorError(f"fixator.inlet_ring: ring {inlet} is {g_in.r_out - g_in.r_in:g} mm wide; the inlet channel "
-                           f"({d_in:g} mm) with {wall:g} mm walls needs a ring ≥ {d_in + 2 * wall + 2 * a:.2f} mm wide "
+                           f"({d_in:g} mm) with {dims.wall:g} mm walls needs a ring ≥ "
+                           f"{d_in + 2 * dims.wall + 2 * dims.a:.2f} mm wide "
                            f"(choose a wider ring or a smaller fixator.inlet_channel_diameter_mm)")
+    return {"inlet": inlet, "illumination": illum, "inflation": infl}
 
-    rings: list[RingLayout] = []
-    insert_r = fastener["insert_hole_mm"] / 2.0
-    head_r = fastener["head_diameter_mm"] / 2.0
-    boss_r = 4.0 if config.fitting == "luer-lock" else max(config.hose_inner_diameter_mm, d_in + 2 * wall) / 2 + 0.6
-    placed: dict[Face, list[tuple[float, float]]] = {}
-    for g in held_geos:
-        index = all_labels.index(g.label)
-        ring = spec.rings[index]
-        r_spigot = g.r_out + SPIGOT_WALL_MM
-        r_hole = r_spigot + clr
-        r_screw = r_hole + insert_r + max(wall, 1.5)
-        r_collar = r_screw + insert_r + max(wall, 2.0)
-        uv = ring.center
-        reach = max(abs(uv[0]), abs(uv[1])) + g.r_out
-        limit = half + c - wall - SPIGOT_WALL_MM - clr
-        if reach > limit + 1e-9:
-            raise FixatorError(
-                f"rings[{index}].center: ring {g.label} reaches {reach:g} mm from its face centre; the fixator can hold a "
-                f"ring reaching ≤ {limit:g} mm (size/2 + {c:g} − seat wall {SPIGOT_WALL_MM:g} − min wall {wall:g} − "
-                f"clearance {clr:g}), i.e. ≥ {half - limit:g} mm from the cube edge")
-        same_face = [(o, spec.rings[all_labels.index(o.label)].center) for o in held_geos if o.face == g.face and o is not g]
-        for o, ouv in same_face:
-            need = r_hole + o.r_out + SPIGOT_WALL_MM + clr + wall
-            if math.dist(uv, ouv) < need - 1e-9:
-                raise FixatorError(
-                    f"rings[{index}].center: ring {g.label} is {math.dist(uv, ouv):g} mm from ring {o.label}; the fixator "
-                    f"needs ≥ {need:g} mm between the centres (two seat holes and a {wall:g} mm web)")
-        bound = half + c - insert_r - wall
-        tab_half = head_r + 1.0
-        keepouts = [(ouv, max(o.r_out + SPIGOT_WALL_MM + clr + tab_half + 0.3,
-                              o.r_out + SPIGOT_WALL_MM + clr + insert_r + wall)) for o, ouv in same_face]
-        # screws and fitting bosses already placed on this face keep their distance too
-        keepouts += [(p, 2 * tab_half + clr) for p in placed.get(g.face, [])]
-        is_inlet = g.label == inlet
-        boss_angle = None
-        r_boss = 0.0
-        avoid: tuple[float, ...] = ()
-        if is_inlet:
-            r_boss = g.r_in + a + 4.0 + boss_r
-            choice = _choose_angles(uv, r_boss, 1, half + c - boss_r - wall,
-                                    [(p, k - tab_half + boss_r + 1.0) for p, k in keepouts])
-            boss_angle = choice[1][0]
-            avoid = (boss_angle,)
-        gap = math.degrees(2 * math.asin(min(1.0, (boss_r + 1.0 + tab_half + 0.5) / (2 * r_screw)))) if is_inlet else 0.0
-        best = None
-        for count in (3, 2):
-            choice = _choose_angles(uv, r_screw, count, bound, keepouts, avoid, gap)
-            if choice is not None and choice[0] >= 0:
-                best = choice
-                break
-        if best is None:
-            raise FixatorError(
-                f"rings[{index}].center: ring {g.label} is too close to the cube edge or to another ring for its "
-                f"{config.fastener} screws (need {r_screw + insert_r + wall:g} mm around the centre inside the panel)")
-        spots = [(uv[0] + r_screw * math.cos(math.radians(t)), uv[1] + r_screw * math.sin(math.radians(t))) for t in best[1]]
-        if boss_angle is not None:
-            theta = math.radians(boss_angle)
-            spots.append((uv[0] + r_boss * math.cos(theta), uv[1] + r_boss * math.sin(theta)))
-        placed.setdefault(g.face, []).extend(spots)
-        rings.append(RingLayout(
-            index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=s, f=f,
-            r_bore=g.r_in + a, r_tube=g.r_out - a, r_spigot=r_spigot, r_hole=r_hole, r_screw=r_screw, r_collar=r_collar,
-            screw_angles=best[1], tab_half_width=tab_half, inlet=is_inlet, boss_angle=boss_angle, r_boss=r_boss,
-            plug=("sealing+inflation" if g.label == illum == infl else "sealing" if g.label == illum
-                  else "inflation" if g.label == infl else None)))
 
-    # Panels: every free face (held, or bare); none where a cured neighbour sits or a ring is not held.
+def _seat_radii(spec: BrickSpec, g: RingGeometry, index: int, dims: _Dims, held_geos: list[RingGeometry],
+                all_labels: list[str]) -> tuple[float, float, float, float, list]:
+    """Spigot, panel-hole, screw-circle and collar radii of a ring's seat, checked against the cube edge and the
+    other held rings of its face (returned too, with their centres)."""
+    half, c, wall, clr, insert_r = dims.half, dims.c, dims.wall, dims.clr, dims.insert_r
+    r_spigot = g.r_out + SPIGOT_WALL_MM
+    r_hole = r_spigot + clr
+    r_screw = r_hole + insert_r + max(wall, 1.5)
+    r_collar = r_screw + insert_r + max(wall, 2.0)
+    uv = spec.rings[index].center
+    reach = max(abs(uv[0]), abs(uv[1])) + g.r_out
+    limit = half + c - wall - SPIGOT_WALL_MM - clr
+    if reach > limit + 1e-9:
+        raise FixatorError(
+            f"rings[{index}].center: ring {g.label} reaches {reach:g} mm from its face centre; the fixator can hold a "
+            f"ring reaching ≤ {limit:g} mm (size/2 + {c:g} − seat wall {SPIGOT_WALL_MM:g} − min wall {wall:g} − "
+            f"clearance {clr:g}), i.e. ≥ {half - limit:g} mm from the cube edge")
+    same_face = [(o, spec.rings[all_labels.index(o.label)].center) for o in held_geos if o.face == g.face and o is not g]
+    for o, ouv in same_face:
+        need = r_hole + o.r_out + SPIGOT_WALL_MM + clr + wall
+        if math.dist(uv, ouv) < need - 1e-9:
+            raise FixatorError(
+                f"rings[{index}].center: ring {g.label} is {math.dist(uv, ouv):g} mm from ring {o.label}; the fixator "
+                f"needs ≥ {need:g} mm between the centres (two seat holes and a {wall:g} mm web)")
+    return r_spigot, r_hole, r_screw, r_collar, same_face
+
+
+def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorConfig, ports: dict[str, str],
+                 held_geos: list[RingGeometry], all_labels: list[str],
+                 placed: dict[Face, list[tuple[float, float]]]) -> RingLayout:
+    """One held ring: its seat, its screw angles (and the inlet boss), clear of what ``placed`` holds on its face,
+    which it extends with its own screws and boss."""
+    half, c, wall, clr, insert_r, a, boss_r = dims.half, dims.c, dims.wall, dims.clr, dims.insert_r, dims.a, dims.boss_r
+    index = all_labels.index(g.label)
+    uv = spec.rings[index].center
+    r_spigot, r_hole, r_screw, r_collar, same_face = _seat_radii(spec, g, index, dims, held_geos, all_labels)
+    bound = half + c - insert_r - wall
+    tab_half = dims.head_r + 1.0
+    keepouts = [(ouv, max(o.r_out + SPIGOT_WALL_MM + clr + tab_half + 0.3,
+                          o.r_out + SPIGOT_WALL_MM + clr + insert_r + wall)) for o, ouv in same_face]
+    # screws and fitting bosses already placed on this face keep their distance too
+    keepouts += [(p, 2 * tab_half + clr) for p in placed.get(g.face, [])]
+    is_inlet = g.label == ports["inlet"]
+    boss_angle = None
+    r_boss = 0.0
+    avoid: tuple[float, ...] = ()
+    if is_inlet:
+        r_boss = g.r_in + a + 4.0 + boss_r
+        choice = _choose_angles(uv, r_boss, 1, half + c - boss_r - wall,
+                                [(p, k - tab_half + boss_r + 1.0) for p, k in keepouts])
+        boss_angle = choice[1][0]
+        avoid = (boss_angle,)
+    gap = math.degrees(2 * math.asin(min(1.0, (boss_r + 1.0 + tab_half + 0.5) / (2 * r_screw)))) if is_inlet else 0.0
+    best = None
+    for count in (3, 2):
+        choice = _choose_angles(uv, r_screw, count, bound, keepouts, avoid, gap)
+        if choice is not None and choice[0] >= 0:
+            best = choice
+            break
+    if best is None:
+        raise FixatorError(
+            f"rings[{index}].center: ring {g.label} is too close to the cube edge or to another ring for its "
+            f"{config.fastener} screws (need {r_screw + insert_r + wall:g} mm around the centre inside the panel)")
+    spots = [(uv[0] + r_screw * math.cos(math.radians(t)), uv[1] + r_screw * math.sin(math.radians(t))) for t in best[1]]
+    if boss_angle is not None:
+        theta = math.radians(boss_angle)
+        spots.append((uv[0] + r_boss * math.cos(theta), uv[1] + r_boss * math.sin(theta)))
+    placed.setdefault(g.face, []).extend(spots)
+    illum, infl = ports["illumination"], ports["inflation"]
+    return RingLayout(
+        index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=dims.s,
+        f=dims.f, r_bore=g.r_in + a, r_tube=g.r_out - a, r_spigot=r_spigot, r_hole=r_hole, r_screw=r_screw,
+        r_collar=r_collar, screw_angles=best[1], tab_half_width=tab_half, inlet=is_inlet, boss_angle=boss_angle,
+        r_boss=r_boss, plug=("sealing+inflation" if g.label == illum == infl else "sealing" if g.label == illum
+                             else "inflation" if g.label == infl else None))
+
+
+def _panels_and_joints(spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...]):
+    """Panels on every free face (held, or bare); none where a cured neighbour sits or a ring is not held. Two
+    screws join each pair of adjacent panels along their shared edge."""
     panel_faces = tuple(face for face in Face
                         if face not in against and (face in held or not spec.rings_on(face)))
     joints = []
@@ -309,5 +337,30 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
             hi, lo = (fa, fb) if PRIORITY[axis_name(fa)] > PRIORITY[axis_name(fb)] else (fb, fa)
             for t in (-0.3, 0.3):
                 joints.append((hi, lo, t * spec.size))
-    return Layout(spec=spec, printer=printer, config=config, rings=tuple(rings), panel_faces=panel_faces, held_faces=held,
-                  c=c, s=s, pin_zone=pin_zone, fastener=fastener, oring=oring, ports=ports, joints=tuple(joints))
+    return panel_faces, tuple(joints)
+
+
+def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces=None,
+                against_cured=()) -> Layout:
+    """Dimensions and port assignment of one fixator, without CAD. ``held_faces``: faces whose rings it holds
+    (default: every face with rings); ``against_cured``: faces touching a cured brick, where it has no part at all.
+    Raises :class:`FixatorError` naming the field for anything that cannot be built.
+
+        >>> plan_layout(spec, PrinterConfig().settings(), FixatorConfig()).ports["inlet"]   # doctest: +SKIP
+    """
+    if spec.model != "shell":
+        raise FixatorError("fixator: the fixator holds shell-model rings (r_in, r_out); this brick uses the sheet model")
+    geos = list(spec.ring_geometries())
+    all_labels = [g.label for g in geos]
+    held, against = _held_and_against(spec, held_faces, against_cured)
+    held_geos = [g for g in geos if g.face in held]
+    fastener = fastener_table()[config.fastener]
+    dims = _dimensions(spec, printer, config, fastener)
+    pin_zone = config.pin_zone_mm if config.pin_zone_mm is not None else dims.c * math.sqrt(2.0) + 0.5
+    ports = _assign_ports(config, geos, held_geos, dims)
+    placed: dict[Face, list[tuple[float, float]]] = {}
+    rings = tuple(_ring_layout(spec, g, dims, config, ports, held_geos, all_labels, placed) for g in held_geos)
+    panel_faces, joints = _panels_and_joints(spec, held, against)
+    return Layout(spec=spec, printer=printer, config=config, rings=rings, panel_faces=panel_faces, held_faces=held,
+                  c=dims.c, s=dims.s, pin_zone=pin_zone, fastener=fastener, oring=oring_table()[config.oring_cord_mm],
+                  ports=ports, joints=joints)
