@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from bricks.errors import LiquifabError
 
-class AssemblyError(ValueError):
+
+class AssemblyError(LiquifabError):
     """An assembly cannot be built as given. ``str()`` names the bricks (name and position) and faces involved.
 
     ``problems`` holds one message per problem found; ``bricks`` the names of the bricks they name.

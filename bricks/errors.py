@@ -5,7 +5,16 @@ from __future__ import annotations
 from pydantic import ValidationError
 
 
-class SpecError(ValueError):
+class LiquifabError(ValueError):
+    """Base of every error a user can act on (bad input, a target that cannot be met, a file that cannot be
+    read): the ``liquifab`` command prints it as ``error: …`` (one line per problem) and exits with 1. Anything
+    else reaching the command is a bug (exit 3).
+
+        >>> raise LiquifabError("fixator.uv_source_diameter_mm: 30 mm does not pass ring +z#0; must be ≤ 38 mm")
+    """
+
+
+class SpecError(LiquifabError):
     """A specification is invalid; ``str()`` is ``"<field path>: <what is wrong and the allowed range>"``."""
 
     def __init__(self, field: str, message: str):
@@ -25,8 +34,45 @@ def field_path(location: tuple) -> str:
     return path
 
 
-def validation_messages(error: ValidationError, prefix: tuple = ()) -> list[str]:
-    """One message per problem. A validator message may start with ``"<sub.field>: "`` to refine the path."""
+def _model_at(model, location: tuple):
+    """The pydantic model that holds the last key of ``location`` (walking fields, tuples and lists), or None."""
+    import typing
+
+    from pydantic import BaseModel
+
+    current = model
+    for part in location[:-1]:
+        if isinstance(part, int):
+            continue
+        if not (isinstance(current, type) and issubclass(current, BaseModel)) or part not in current.model_fields:
+            return None
+        annotation = current.model_fields[part].annotation
+        candidates = [annotation, *typing.get_args(annotation)]
+        current = next((c for c in candidates if isinstance(c, type) and issubclass(c, BaseModel)), None)
+        if current is None:
+            for c in candidates:
+                current = next((a for a in typing.get_args(c) if isinstance(a, type) and issubclass(a, BaseModel)), None)
+                if current is not None:
+                    break
+    return current if isinstance(current, type) and issubclass(current, BaseModel) else None
+
+
+def _unknown_key(model, location: tuple, extra_keys: tuple[str, ...] = ()) -> str:
+    import difflib
+
+    holder = _model_at(model, location) if model is not None else None
+    if holder is None:
+        return "unknown key (not allowed here)"
+    allowed = sorted({*holder.model_fields, *(extra_keys if holder is model else ())})
+    close = difflib.get_close_matches(str(location[-1]), allowed, n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return f"unknown key ({hint}allowed: {', '.join(allowed)})"
+
+
+def validation_messages(error: ValidationError, prefix: tuple = (), model=None, extra_keys: tuple[str, ...] = ()) -> list[str]:
+    """One message per problem. A validator message may start with ``"<sub.field>: "`` to refine the path.
+    Given the ``model`` that was validated, an unknown key's message lists the keys allowed there (with
+    ``extra_keys``, taken by the caller before validating, at the top level)."""
     messages = []
     for item in error.errors():
         location = prefix + tuple(p for p in item["loc"] if not (isinstance(p, str) and "[" in p and p != "[]"))
@@ -39,6 +85,6 @@ def validation_messages(error: ValidationError, prefix: tuple = ()) -> list[str]
             location = location + tuple(head.split("."))
             message = rest
         if item["type"] == "extra_forbidden":
-            message = "unknown key (not allowed here)"
+            message = _unknown_key(model, tuple(item["loc"]), extra_keys)
         messages.append(f"{field_path(location)}: {message}" if location else message)
     return messages

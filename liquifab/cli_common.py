@@ -30,11 +30,11 @@ OptionsOption = Annotated[list[str] | None, typer.Option(
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    from bricks import SpecError
-    from liquifab.project import ProjectError
-    from liquifab.stages import StageError
+    """What the user can act on: our own errors, and the operating system refusing a file or folder. Any other
+    exception (a plain ValueError from numpy, say) is a bug and reported as one."""
+    from bricks.errors import LiquifabError
 
-    return (ProjectError, StageError, SpecError, ValueError, OSError)
+    return (LiquifabError, OSError)
 
 
 def _one_line(text: str) -> str:

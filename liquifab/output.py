@@ -78,6 +78,10 @@ def staged_output(directory: str | Path) -> Iterator[Path]:
         if staging.exists():
             shutil.rmtree(staging)
         staging.mkdir(parents=True)
+    except OSError as error:  # name the folder the user gave, not the internal staging folder beside it
+        _remove_created(created)
+        raise OSError(error.errno, f"cannot create the output folder ({error.strerror or error})",
+                      str(directory)) from error
     except BaseException:
         _remove_created(created)
         raise

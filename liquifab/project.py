@@ -33,7 +33,7 @@ from pydantic import BaseModel, ValidationError
 
 from assembly.config import AssemblyConfig
 from bricks import BrickSpec, Face, validation_messages
-from bricks.errors import field_path
+from bricks.errors import LiquifabError, field_path
 from firmware_cfg.config import RigConfig
 from fixators.profiles import FixatorConfig, PrinterConfig
 from solver.settings import SolverSettings
@@ -60,7 +60,7 @@ _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 _RING_INDEX = re.compile(r"\brings\[(\d+)\]")
 
 
-class ProjectError(ValueError):
+class ProjectError(LiquifabError):
     """A project file is invalid. ``messages`` lists every problem (``"<field path>: <what is wrong>"``);
     ``str()`` is ``"<file>: <first message>"`` plus ``" (and N more)"``."""
 
@@ -270,7 +270,7 @@ def _placed_brick(table: object, path: tuple, default_name: str, need_position: 
     try:
         spec = BrickSpec.model_validate(table)
     except ValidationError as error:
-        for message in validation_messages(error, prefix=path):
+        for message in validation_messages(error, prefix=path, model=BrickSpec, extra_keys=("name", "position")):
             messages.append(_RING_INDEX.sub(lambda m: f"rings[{_origin(origin, m.group(1))}]", message))
         return None
     except (TypeError, ValueError, OverflowError) as error:  # defensive: a validator tripping on odd input
@@ -307,7 +307,7 @@ def _optional_table(name: str, model: type[BaseModel], table: object, messages: 
     try:
         return model.model_validate(table)
     except ValidationError as error:
-        messages.extend(validation_messages(error, prefix=(name,)))
+        messages.extend(validation_messages(error, prefix=(name,), model=model))
     except (TypeError, ValueError, OverflowError) as error:
         messages.append(f"{name}: {error}")
     return None

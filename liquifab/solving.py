@@ -18,12 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from bricks import BrickSpec
+from bricks.errors import LiquifabError
 from solver import INNER, OUTER, SolveResult, SolverSettings, geometry, shapes
 from solver.io import ply_bytes, stl_bytes
 from solver.solve import closing_volume, solve, uniform_volume
 
 
-class SolveError(ValueError):
+class SolveError(LiquifabError):
     """A brick has no acceptable solution; the message carries the numbers."""
 
 
@@ -115,7 +116,10 @@ def solve_brick(spec: BrickSpec, settings: SolverSettings | None = None, *,
     if volume == "zero-pressure" or (volume is None and spec.model == "sheet"):
         target = None
     elif volume in ("closing", "uniform"):
-        found = named_volumes(spec, settings, uniform=volume == "uniform", progress=progress)
+        try:
+            found = named_volumes(spec, settings, uniform=volume == "uniform", progress=progress)
+        except ValueError as error:  # the continuation found no closing volume: the brick, not a bug
+            raise SolveError(f"volume: {volume!r}: {error}") from error
         named["closing_volume_mm3"] = found.closing
         target = found.closing if found.uniform is None else found.uniform
         if found.uniform is not None:

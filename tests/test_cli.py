@@ -238,7 +238,7 @@ def test_missing_requirement_of_an_asked_stage_is_a_user_error(fake_stages, proj
 
 @pytest.mark.parametrize(("error", "code", "first_words"), [
     (StageError("ring too large for the printer"), 1, "error: ring too large for the printer"),
-    (ValueError("bad value"), 1, "error: bad value"),
+    (ValueError("bad value"), 3, "internal error: ValueError: bad value"),  # not ours: a bug, not bad input
     (OSError(28, "No space left on device"), 1, "error: No space left on device"),
     (ZeroDivisionError("division by zero"), 3, "internal error: ZeroDivisionError: division by zero"),
     (KeyboardInterrupt(), 130, "interrupted; nothing written"),

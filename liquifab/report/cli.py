@@ -1,10 +1,11 @@
 """``liquifab sweep`` and ``liquifab compare`` (registered on the main app by :func:`register_report_commands`)."""
 
-
 from pathlib import Path
 from typing import Annotated
 
 import typer
+
+from bricks.errors import LiquifabError
 
 __all__ = ["register_report_commands"]
 
@@ -18,18 +19,18 @@ def _sweep(file: Path, output: Path, volume: str | None, radius: str | None, bri
     from liquifab.report.sweep import parse_range, run_sweep, write_sweep
 
     if (volume is None) == (radius is None):
-        raise ValueError("sweep: give exactly one of --volume START:STOP:N or --radius START:STOP:N")
+        raise LiquifabError("sweep: give exactly one of --volume START:STOP:N or --radius START:STOP:N")
     parameter, text = ("volume", volume) if volume is not None else ("radius", radius)
     values = parse_range(text, f"--{parameter}")
     project = load_project(file)
     names = [b.name for b in project.bricks]
     if brick is None:
         if len(names) > 1:
-            raise ValueError(f"--brick: the project has several bricks ({', '.join(names)}); choose one")
+            raise LiquifabError(f"--brick: the project has several bricks ({', '.join(names)}); choose one")
         chosen = project.bricks[0]
     else:
         if brick not in names:
-            raise ValueError(f"--brick: no brick {brick!r} (bricks: {', '.join(names)})")
+            raise LiquifabError(f"--brick: no brick {brick!r} (bricks: {', '.join(names)})")
         chosen = project.bricks[names.index(brick)]
     console = Console()
 

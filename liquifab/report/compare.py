@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bricks.errors import LiquifabError
 from liquifab.report.model import LiquidModel
 from solver.result import CLOSURE, OUTER, WETTED
 
@@ -293,7 +294,7 @@ def compare(scan_V: np.ndarray, scan_F: np.ndarray, model: LiquidModel, *, trim:
     scan_V = np.asarray(scan_V, float)
     scan_F = np.asarray(scan_F, np.int64)
     if len(scan_V) < 10 or len(scan_F) < 4:
-        raise ValueError("scan: too few points to compare (need a surface mesh)")
+        raise LiquifabError("scan: too few points to compare (need a surface mesh)")
     alignment = align(scan_V, scan_F, model, trim=trim)
     moved = alignment.apply(scan_V)
     liquid = model.labels != CLOSURE
@@ -361,13 +362,13 @@ def load_scan(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"{path}: no such scan file")
+        raise LiquifabError(f"{path}: no such scan file")
     try:
         mesh = trimesh.load(path, force="mesh")
     except Exception as error:  # trimesh raises many kinds for unreadable files
-        raise ValueError(f"{path}: cannot read the scan ({type(error).__name__}: {error})") from error
+        raise LiquifabError(f"{path}: cannot read the scan ({type(error).__name__}: {error})") from error
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
-        raise ValueError(f"{path}: the scan has no triangles")
+        raise LiquifabError(f"{path}: the scan has no triangles")
     return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bricks.errors import LiquifabError
 from solver.result import CLOSURE, INNER, OUTER, WETTED
 
 __all__ = ["LiquidModel", "find_solution_dir", "from_result", "read_model", "read_ply"]
@@ -95,11 +96,11 @@ def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dic
     data = Path(path).read_bytes()
     marker = b"end_header\n"
     if not data.startswith(b"ply") or marker not in data:
-        raise ValueError(f"{path}: not a PLY file written by liquifab")
+        raise LiquifabError(f"{path}: not a PLY file written by liquifab")
     end = data.index(marker) + len(marker)
     lines = data[:end].decode("ascii", "replace").splitlines()
     if "format binary_little_endian 1.0" not in lines:
-        raise ValueError(f"{path}: expected a binary little-endian PLY")
+        raise LiquifabError(f"{path}: expected a binary little-endian PLY")
     n_vertices = int(next(line for line in lines if line.startswith("element vertex")).split()[2])
     n_faces = int(next(line for line in lines if line.startswith("element face")).split()[2])
     props = [line.split()[2] for line in lines if line.startswith("property double")]
@@ -108,7 +109,7 @@ def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dic
     face_dtype = [("n", "u1"), ("i", "<i4", (3,))] + ([("label", "u1")] if has_label else [])
     needed = end + vertex_bytes + n_faces * np.dtype(face_dtype).itemsize
     if len(data) < needed:
-        raise ValueError(f"{path}: truncated ({len(data)} bytes, expected {needed})")
+        raise LiquifabError(f"{path}: truncated ({len(data)} bytes, expected {needed})")
     block = np.frombuffer(data, "<f8", count=n_vertices * len(props), offset=end).reshape(n_vertices, -1)
     records = np.frombuffer(data, dtype=face_dtype, count=n_faces, offset=end + vertex_bytes)
     scalars = {name: block[:, k].copy() for k, name in enumerate(props) if name not in ("x", "y", "z")}
@@ -122,22 +123,22 @@ def find_solution_dir(path: Path, brick: str | None = None) -> Path:
     if path.is_file() and path.name == "solution.ply":
         return path.parent
     if not path.is_dir():
-        raise ValueError(f"--model {path}: no such folder")
+        raise LiquifabError(f"--model {path}: no such folder")
     if brick is not None:
         candidate = path / "solutions" / brick
         if (candidate / "solution.ply").is_file():
             return candidate
         if (path / "solution.ply").is_file() and brick in (None, "brick"):
             return path
-        raise ValueError(f"--model {path}: no solution of brick {brick!r} (expected {candidate / 'solution.ply'})")
+        raise LiquifabError(f"--model {path}: no solution of brick {brick!r} (expected {candidate / 'solution.ply'})")
     if (path / "solution.ply").is_file():
         return path
     several = sorted(p.parent.name for p in (path / "solutions").glob("*/solution.ply"))
     if len(several) == 1:
         return path / "solutions" / several[0]
     if several:
-        raise ValueError(f"--model {path}: several bricks ({', '.join(several)}); choose one with --brick")
-    raise ValueError(f"--model {path}: no solution.ply (run `liquifab solve FILE -o {path}` first)")
+        raise LiquifabError(f"--model {path}: several bricks ({', '.join(several)}); choose one with --brick")
+    raise LiquifabError(f"--model {path}: no solution.ply (run `liquifab solve FILE -o {path}` first)")
 
 
 def read_model(path: Path, brick: str | None = None) -> LiquidModel:
@@ -145,7 +146,7 @@ def read_model(path: Path, brick: str | None = None) -> LiquidModel:
     directory = find_solution_dir(path, brick)
     vertices, faces, labels, scalars = read_ply(directory / "solution.ply")
     if labels is None:
-        raise ValueError(f"{directory / 'solution.ply'}: no face labels (not a liquifab solution)")
+        raise LiquifabError(f"{directory / 'solution.ply'}: no face labels (not a liquifab solution)")
     numbers = {}
     if (directory / "solution.json").is_file():
         numbers = json.loads((directory / "solution.json").read_text(encoding="utf-8"))

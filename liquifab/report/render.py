@@ -13,6 +13,8 @@ from pathlib import Path
 
 import matplotlib
 
+from bricks.errors import LiquifabError
+
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
@@ -79,7 +81,7 @@ def thickness_map(model: LiquidModel, path: Path, *, title: str | None = None, c
     """The body coloured by local wall thickness (the paper's Figure 4e–h): the whole body and the half behind the
     diagonal section plane (which shows the inner surface). Wetted annuli are grey."""
     if model.thickness is None:
-        raise ValueError("thickness map: the solution has no wall thickness (sheet model)")
+        raise LiquifabError("thickness map: the solution has no wall thickness (sheet model)")
     keep = model.labels != CLOSURE
     F_all, labels = model.faces[keep], model.labels[keep]
     t_face = model.face_scalar(model.thickness)[keep]
@@ -197,7 +199,7 @@ def section_plot(model: LiquidModel, path: Path, *, normal: Sequence[float] = tu
     F, labels = model.faces[keep], model.labels[keep]
     points, segments, face_ids = section_loops(model.vertices, F, normal, origin)
     if len(segments) == 0:
-        raise ValueError("section: the plane does not cut the body")
+        raise LiquifabError("section: the plane does not cut the body")
     u, v = _plane_frame(normal)
     xy = np.c_[(points - origin) @ u, (points - origin) @ v]
     fig, ax = plt.subplots(figsize=(7.5, 7.5), dpi=dpi)
@@ -252,7 +254,7 @@ def convergence_plot(history: Sequence[dict], path: Path, *, title: str = "solve
     """Area, relative volume error and the mean-curvature residual (largest |H_i − H| as the relative force
     the solver drives to zero) against the iteration, over all refinement levels (levels shaded)."""
     if not history:
-        raise ValueError("convergence plot: the solve has no iteration history")
+        raise LiquifabError("convergence plot: the solve has no iteration history")
     it = np.arange(1, len(history) + 1)
     level = np.array([h.get("level", 0) for h in history])
     area = np.array([h.get("area", np.nan) for h in history], float)

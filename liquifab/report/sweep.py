@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from bricks.errors import LiquifabError
+
 __all__ = ["COLUMNS", "SweepResult", "parse_range", "run_sweep", "spec_at", "write_sweep"]
 
 COLUMNS = ("parameter", "value", "converged", "reason", "volume_mm3", "area_mm2", "mean_curvature_per_mm",
@@ -31,16 +33,16 @@ def parse_range(text: str, option: str) -> list[float]:
     """``START:STOP:N`` → N evenly spaced values (N ≥ 1; START for N = 1). ValueError naming ``option``."""
     parts = text.split(":")
     if len(parts) != 3:
-        raise ValueError(f"{option}: expected START:STOP:N, got {text!r}")
+        raise LiquifabError(f"{option}: expected START:STOP:N, got {text!r}")
     try:
         start, stop = float(parts[0]), float(parts[1])
         count = int(parts[2])
     except ValueError:
-        raise ValueError(f"{option}: expected numbers START:STOP:N, got {text!r}") from None
+        raise LiquifabError(f"{option}: expected numbers START:STOP:N, got {text!r}") from None
     if not (math.isfinite(start) and math.isfinite(stop)) or start <= 0 or stop <= 0:
-        raise ValueError(f"{option}: START and STOP must be positive numbers, got {text!r}")
+        raise LiquifabError(f"{option}: START and STOP must be positive numbers, got {text!r}")
     if not 1 <= count <= 200:
-        raise ValueError(f"{option}: N must be between 1 and 200, got {count}")
+        raise LiquifabError(f"{option}: N must be between 1 and 200, got {count}")
     return [start] if count == 1 else [float(v) for v in np.linspace(start, stop, count)]
 
 
@@ -60,19 +62,19 @@ def spec_at(spec, parameter: str, value: float):
             else:
                 thickness = ring["r_out"] - ring["r_in"]
                 if value <= thickness:
-                    raise ValueError(f"--radius: r_out = {value:g} mm leaves no inner radius (ring thickness "
+                    raise LiquifabError(f"--radius: r_out = {value:g} mm leaves no inner radius (ring thickness "
                                      f"{thickness:g} mm)")
                 ring["r_out"], ring["r_in"] = float(value), float(value) - thickness
             rings.append(ring)
         data["rings"] = rings
     else:
-        raise ValueError(f"unknown sweep parameter {parameter!r}")
+        raise LiquifabError(f"unknown sweep parameter {parameter!r}")
     try:
         return BrickSpec.model_validate(data)
     except ValueError as error:  # pydantic's ValidationError is a ValueError: name the swept value
         details = error.errors() if callable(getattr(error, "errors", None)) else None
         message = details[0]["msg"].removeprefix("Value error, ") if details else str(error)
-        raise ValueError(f"--{parameter} {value:g}: {message}") from None
+        raise LiquifabError(f"--{parameter} {value:g}: {message}") from None
 
 
 @dataclass(frozen=True)

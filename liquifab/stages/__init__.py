@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from bricks.errors import LiquifabError
+
 if TYPE_CHECKING:
     from assembly.cache import SolutionCache
     from fixators.model import Fixator
@@ -47,7 +49,7 @@ STAGE_HELP: dict[str, str] = {
 """One-line help of each stage, shown without importing the stage module (keeps ``--help`` fast)."""
 
 
-class StageError(ValueError):
+class StageError(LiquifabError):
     """A user error found by a stage; the CLI prints ``error: <message>`` and exits with 1."""
 
 
@@ -155,7 +157,11 @@ def run_stages(context: Context, names: Iterable[str], stages: dict[str, Stage])
         stage = stages[name]
         failed = [r for r in stage.requires if r in context.reports and not context.reports[r].ok]
         if failed:
-            report = StageReport(ok=False, skipped=True, message=f"not run: {', '.join(failed)} failed")
+            broken = [r for r in failed if not context.reports[r].skipped]
+            idle = [r for r in failed if context.reports[r].skipped]
+            why = "; ".join(x for x in (f"{', '.join(broken)} failed" if broken else "",
+                                        f"{', '.join(idle)} did not run" if idle else "") if x)
+            report = StageReport(ok=False, skipped=True, message=f"not run: {why}")
         else:
             report = stage.run(context)
             if not isinstance(report, StageReport):

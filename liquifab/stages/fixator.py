@@ -36,9 +36,12 @@ def _build(context: Context, label: str, spec, solution, held, against, ports):
     config = _variant_config(context.project.fixator or FixatorConfig(), ports)
     try:
         return fixators.build_fixator(spec, solution, printer, config, held_faces=held, against_cured=against)
-    except FixatorError as error:
-        message = str(error)
-        raise StageError(f"{label}{message}" if label else message) from error
+    except FixatorError as error:  # the solve stays written; this stage is marked FAILED
+        raise _Failed(f"{label}{error}") from error
+
+
+class _Failed(Exception):
+    """A fixator that cannot be built for a solved body: the stage reports FAILED (the solutions stay written)."""
 
 
 def _summarise(fixator, key: str, summary: dict, problems: list[str]) -> None:
@@ -65,12 +68,23 @@ def _canonical_solution(context: Context, spec):
 
 
 def run(context: Context) -> StageReport:
-    import fixators
-
     habitat = context.habitat
     if habitat is None:
         raise StageError("fixator: no plan (run the plan stage first)")
+    if any(p.spec.model != "shell" for p in habitat.placements):
+        return StageReport(summary={"skipped": "sheet model: no hardware"}, skipped=True,
+                           message="skipped: the sheet model is a design view (zero thickness), there is nothing to hold")
     files: list[str] = []
+    try:
+        return _run(context, files)
+    except _Failed as error:
+        return StageReport(files=tuple(files), ok=False, message=f"fixator cannot be built: {error}")
+
+
+def _run(context: Context, files: list[str]) -> StageReport:
+    import fixators
+
+    habitat = context.habitat
     summary: dict[str, object] = {}
     problems: list[str] = []
     if not habitat.is_assembly:

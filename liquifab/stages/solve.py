@@ -52,11 +52,12 @@ def run(context: Context) -> StageReport:
     files = []
     summary = {}
     several = len(project.bricks) > 1
+    failed: list[str] = []
     for brick in project.bricks:
         labels[brick.spec.canonical()[0]] = brick.name
         result = cache.get(brick.spec)
         if not result.converged:
-            raise StageError(f"{brick.name}: the solve did not converge: {result.reason}")
+            failed.append(f"{brick.name}: the solve did not converge: {result.reason}")
         solutions[brick.name] = result
         directory = context.out_dir / "solutions" / brick.name if several else context.out_dir
         for path in write_solution(directory, result, brick.spec):
@@ -69,6 +70,8 @@ def run(context: Context) -> StageReport:
         summary[prefix + "cure_distance_mm"] = cure_distance(result)
     summary["distinct_solves"] = cache.solves
     context.solutions = solutions
+    if failed:  # written (solution.json says converged: false and why), marked FAILED; nothing is built on it
+        return StageReport(files=tuple(files), summary=summary, ok=False, message="; ".join(failed))
     return StageReport(files=tuple(files), summary=summary)
 
 
