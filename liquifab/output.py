@@ -8,8 +8,10 @@
     ['a.txt']
 
 A failed run (any exception, Ctrl-C included) removes the staging folder and leaves the output folder
-exactly as it was. On success every produced file replaces its namesake in the output folder with
-``os.replace`` (so each file is atomic); other files already in the folder are kept.
+exactly as it was. On success the whole folder changes at once: the files already in the output folder that
+the run did not produce are linked into the staging folder, which then trades places with the output folder in
+one ``renameat2(RENAME_EXCHANGE)`` (Linux; elsewhere two renames, each atomic). A process killed at any moment
+leaves the old folder or the complete new one, never a mix (``tests/test_output_kill.py``).
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ def staged_output(directory: str | Path) -> Iterator[Path]:
     if not directory.name or directory.name in (".", ".."):
         directory = directory.resolve()
     created = _missing_parents(directory.parent)
+    _remove_abandoned(directory)
     staging = staging_dir_for(directory)
     try:
         if staging.exists():
@@ -95,6 +98,20 @@ def staged_output(directory: str | Path) -> Iterator[Path]:
     shutil.rmtree(staging, ignore_errors=True)
 
 
+def _remove_abandoned(directory: Path) -> None:
+    """Staging folders beside ``directory`` left by runs that were killed (their process is gone)."""
+    for sibling in directory.parent.glob(f"{directory.name}.partial-*") if directory.parent.is_dir() else ():
+        pid = sibling.name.rpartition("-")[2]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(sibling, ignore_errors=True)
+        except OSError:
+            pass
+
+
 def _missing_parents(path: Path) -> list[Path]:
     missing = []
     while not path.exists():
@@ -113,21 +130,71 @@ def _remove_created(created: list[Path]) -> None:
             break
 
 
-def _commit(staging: Path, directory: Path) -> None:
-    files = sorted(p for p in staging.rglob("*") if p.is_file() or p.is_symlink())
-    for path in files:  # make the content durable before any name changes
+RENAME_EXCHANGE = 2
+"""``renameat2`` flag (linux/fs.h): swap two paths atomically."""
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one step; False where the system cannot (then the caller renames twice)."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE) == 0:
+        return True
+    error = ctypes.get_errno()
+    if error in (22, 38, 95):  # EINVAL, ENOSYS, EOPNOTSUPP: this file system cannot exchange
+        return False
+    raise OSError(error, os.strerror(error), str(b))
+
+
+def _sync_tree(root: Path) -> None:
+    for path in sorted(root.rglob("*")):
         if path.is_file() and not path.is_symlink():
             with open(path, "rb") as handle:
                 os.fsync(handle.fileno())
-    for path in files:
-        target = directory / path.relative_to(staging)
+
+
+def _commit(staging: Path, directory: Path) -> None:
+    """Make ``directory`` the staging folder's content plus the files it already had that the run did not
+    produce, in one atomic step."""
+    produced = {p.relative_to(staging) for p in staging.rglob("*") if p.is_file() or p.is_symlink()}
+    for rel in produced:
+        target = directory / rel
         if target.is_dir() and not target.is_symlink():
             raise IsADirectoryError(21, "a folder is in the way of an output file", str(target))
-    directory.mkdir(parents=True, exist_ok=True)
-    for path in files:
-        target = directory / path.relative_to(staging)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(path, target)
+    _sync_tree(staging)
+    if not directory.exists():
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        os.rename(staging, directory)
+        return
+    for path in sorted(directory.rglob("*")):  # keep the user's other files (hard links: no copy, no risk)
+        rel = path.relative_to(directory)
+        if rel in produced or any(parent in produced for parent in rel.parents):
+            continue
+        keep = staging / rel
+        if path.is_dir() and not path.is_symlink():
+            keep.mkdir(parents=True, exist_ok=True)
+            shutil.copystat(path, keep)
+        elif not keep.exists():
+            keep.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.link(path, keep, follow_symlinks=False)
+            except OSError:
+                shutil.copy2(path, keep, follow_symlinks=False)
+    if not _exchange(staging, directory):
+        retired = directory.with_name(f"{directory.name}.old-{os.getpid()}")
+        os.rename(directory, retired)
+        os.rename(staging, directory)
+        staging = retired
+    shutil.rmtree(staging, ignore_errors=True)  # the old folder, now under the staging name
 
 
 # ---------------------------------------------------------------------------------------------- summary
