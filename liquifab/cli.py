@@ -29,11 +29,9 @@ from liquifab.cli_common import (
     STATE,
     DebugOption,
     FileArgument,
-    OptionsOption,
     OutOption,
     fail,
     guarded,
-    parse_options,
 )
 
 # ---------------------------------------------------------------------------------------------- check
@@ -102,7 +100,7 @@ def _check(file: Path, all_errors: bool) -> None:
 # ---------------------------------------------------------------------------------------------- build
 
 
-def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, options: dict[str, str]) -> int:
+def run_build(file: Path, out: Path, only: list[str] | None, debug: bool) -> int:
     """Load the project, run the stages into a staging folder, commit it to ``out``; the exit code."""
     from liquifab import stages as registry
     from liquifab.output import render_summary_json, render_summary_md, staged_output, write_text_atomic
@@ -126,7 +124,7 @@ def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, option
             raise StageError("\n".join(f"{project.source}: {p}" for p in problems))
     console = Console()
     with staged_output(out) as staging:
-        context = registry.Context(project=project, out_dir=staging, console=console, debug=debug, options=options)
+        context = registry.Context(project=project, out_dir=staging, console=console, debug=debug)
         reports = [(name, registry.StageReport(skipped=True, message=f"requires {', '.join(gaps)}, "
                                                f"which is not in this version"))
                    for name, gaps in not_ready.items()]
@@ -169,10 +167,8 @@ def _split_only(only: str | None) -> list[str] | None:
 
 
 def _stage_command(name: str) -> Callable[..., None]:
-    def command(file: FileArgument, output: OutOption, debug: DebugOption = False,
-                option: OptionsOption = None) -> None:
-        options = parse_options(option)
-        code = guarded(debug, lambda: run_build(file, output, [name], debug or STATE["debug"], options))
+    def command(file: FileArgument, output: OutOption, debug: DebugOption = False) -> None:
+        code = guarded(debug, lambda: run_build(file, output, [name], debug or STATE["debug"]))
         if code:
             raise typer.Exit(code)
 
@@ -216,12 +212,11 @@ def make_app() -> typer.Typer:
     @app.command()
     def build(file: FileArgument, output: OutOption, debug: DebugOption = False,
               only: Annotated[str | None, typer.Option(
-                  "--only", help="Comma-separated stages to run (plus what they require); default: all.")] = None,
-              option: OptionsOption = None) -> None:
-        """Run every available stage into one output folder, atomically (a failed run writes nothing)."""
+                  "--only", help="Comma-separated stages to run (plus what they require), of: solve, plan, fixator, "
+                                 "rig, report; default: all.")] = None) -> None:
+        """Run every stage into one output folder, atomically (a run that fails or is killed writes nothing)."""
         names = _split_only(only)
-        options = parse_options(option)
-        code = guarded(debug, lambda: run_build(file, output, names, debug or STATE["debug"], options))
+        code = guarded(debug, lambda: run_build(file, output, names, debug or STATE["debug"]))
         if code:
             raise typer.Exit(code)
 

@@ -25,9 +25,6 @@ FileArgument = Annotated[Path, typer.Argument(help="Project file (TOML).", metav
 OutOption = Annotated[Path, typer.Option("--output", "-o", help="Output folder (created; written atomically).",
                                          show_default=False)]
 DebugOption = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
-OptionsOption = Annotated[list[str] | None, typer.Option(
-    "--option", "-O", help="Stage option KEY=VALUE (repeatable), passed to the stages as context.options.")]
-
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """What the user can act on: our own errors, and the operating system refusing a file or folder. Any other
@@ -74,13 +71,3 @@ def guarded(debug: bool, action: Callable[[], Any]) -> Any:
             traceback.print_exc()
         fail(f"internal error: {type(error).__name__}: {error} (a bug in liquifab; rerun with --debug for the traceback)")
         raise typer.Exit(EXIT_INTERNAL_ERROR) from None
-
-
-def parse_options(items: list[str] | None) -> dict[str, str]:
-    options = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise typer.BadParameter(f"expected KEY=VALUE, got {item!r}", param_hint="--option")
-        options[key.strip()] = value.strip()
-    return options

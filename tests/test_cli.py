@@ -284,17 +284,17 @@ def test_a_stage_reporting_a_file_it_did_not_write_is_a_bug(fake_stages, project
     assert not (tmp_path / "out").exists()
 
 
-def test_stages_share_results_and_options(fake_stages, project_file, tmp_path):
+def test_stages_share_typed_results(fake_stages, project_file, tmp_path):
     seen = {}
 
     def second(context):
-        seen.update(order=list(context.solutions), options=dict(context.options), reports=list(context.reports))
+        seen.update(order=list(context.solutions), reports=list(context.reports))
         return StageReport()
 
     app = fake_stages(write_stage("solve"), Stage(name="plan", help="", requires=("solve",), run=second))
-    result = invoke("build", project_file, "-o", tmp_path / "out", "-O", "quality=draft", app=app)
+    result = invoke("build", project_file, "-o", tmp_path / "out", app=app)
     assert result.exit_code == 0, result.output
-    assert seen == {"order": ["solve"], "options": {"quality": "draft"}, "reports": ["solve"]}
+    assert seen == {"order": ["solve"], "reports": ["solve"]}
 
 
 # ---------------------------------------------------------------------------------------------- the registry itself

@@ -1,12 +1,11 @@
 """The three example projects: every brick's fixator passes its checks; the stage writes the files.
 
-The fast tests use the stand-in body. The end-to-end tests on the real solution (solve stage, minutes per
-example) run when ``LIQUIFAB_E2E=1`` is set, e.g. ``LIQUIFAB_E2E=1 pytest -m slow tests/test_fixator_examples.py``.
+The fast tests use the stand-in body. The end-to-end tests solve each example for real at the coarse mesh
+(``COARSE_EDGE_MM``) and build its fixators on that solution; they run in the default ``make test``.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -15,6 +14,8 @@ from fixators.testing import standin_liquid
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 NAMES = ("reference-brick", "asymmetric-brick", "small-assembly")
+COARSE_EDGE_MM = 8.0
+"""Finest edge of the end-to-end solves: the coarse level only (seconds), the real solver and a real body."""
 
 
 def _project(name):
@@ -63,14 +64,14 @@ def test_stage_writes_one_fixator_per_variant_and_a_placement_per_step(tmp_path)
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_example_fixators_pass_checks_on_solution(name, tmp_path):
+    """Every example's real (coarse) solution, planned, with every fixator variant built and checked against it."""
+    import dataclasses
+
     from liquifab.stages import Context, available_stages, resolve, run_stages
 
-    if os.environ.get("LIQUIFAB_E2E") != "1":
-        pytest.skip("end-to-end on the real solution: set LIQUIFAB_E2E=1")
     stages = available_stages()
-    if "solve" not in stages:
-        pytest.skip("the solve stage is not available yet")
     project = _project(name)
+    project = dataclasses.replace(project, solver=project.solver.model_copy(update={"edge_length_mm": COARSE_EDGE_MM}))
     context = Context(project=project, out_dir=tmp_path, console=None)
     done = dict(run_stages(context, resolve(["fixator"], stages), stages))
     assert done["solve"].ok, done["solve"].message

@@ -78,7 +78,6 @@ class Context:
     out_dir: Path
     console: Any
     debug: bool = False
-    options: dict = field(default_factory=dict)
     reports: dict[str, StageReport] = field(default_factory=dict)
     solutions: dict[str, SolveResult] = field(default_factory=dict)
     solution_cache: SolutionCache | None = None
