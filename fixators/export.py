@@ -36,7 +36,7 @@ def _step(fixator: Fixator, path: Path) -> None:
         shape.color = bd.Color(*part.color, alpha)
         children.append(shape)
     assembly = bd.Compound(children=children, label="fixator")
-    bd.export_step(assembly, str(path), timestamp=FIXED_TIMESTAMP)
+    bd.export_step(assembly, str(path), timestamp=FIXED_TIMESTAMP, write_pcurves=False)  # readers rebuild them; half the size
     text = path.read_bytes()
     # Make the FILE_NAME line deterministic whatever the OCCT version writes there.
     text = re.sub(rb"FILE_NAME\('([^']*)','[^']*'", rb"FILE_NAME('\1','" + FIXED_TIMESTAMP.encode() + b"'", text, count=1)
