@@ -9,13 +9,13 @@ repeat those facts and a checker can hold them against each other. Identical inp
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from assembly.compat import fmt_pos
+from assembly.files import write_text_atomic
 from assembly.planner import Plan, Step
 from bricks.units import mm3_to_ml
 
@@ -115,13 +115,6 @@ def render_markdown(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_text(path: Path, text: str) -> Path:
-    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    temporary.write_text(text, encoding="utf-8")
-    os.replace(temporary, path)
-    return path
-
-
 def write_outputs(directory, plan: Plan, placements: Sequence, *, volumes: Mapping[str, float | None] | None = None,
                   bodies: Mapping[str, tuple[str, list]] | None = None,
                   meshes: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None, picture: bool = True) -> list[Path]:
@@ -130,8 +123,8 @@ def write_outputs(directory, plan: Plan, placements: Sequence, *, volumes: Mappi
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     data = plan_data(plan, placements, volumes, bodies)
-    written = [_write_text(directory / "plan.json", json.dumps(data, indent=1, sort_keys=True, ensure_ascii=False) + "\n"),
-               _write_text(directory / "plan.md", render_markdown(data))]
+    written = [write_text_atomic(directory / "plan.json", json.dumps(data, indent=1, sort_keys=True, ensure_ascii=False) + "\n"),
+               write_text_atomic(directory / "plan.md", render_markdown(data))]
     if meshes:
         from assembly.step_export import write_assembly_step
 

@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import io
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from assembly.files import write_bytes_atomic
 
 MAX_LAYERS = 12
 """Layers drawn at most (a 4 × 3 grid of panels stays readable on one page); higher layers are left out with a note."""
@@ -73,18 +74,6 @@ OVERVIEW_ZOOM = 0.8
 
 EMPTY_CELL = (0.93, 0.93, 0.93)
 """Colour of lattice cells without a brick in a layer."""
-
-
-def _write_atomically(path: Path, data: bytes) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        temporary.write_bytes(data)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _ticks(lo: int, hi: int) -> list[int]:
@@ -233,4 +222,4 @@ def write_build_order_png(path, steps: Sequence[tuple[int, str, tuple[int, int, 
         _overview_panel(figure.add_axes(box(len(shown)), projection="3d"), positions, index, lo, hi, cmap, norm)
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
-    return _write_atomically(path, buffer.getvalue())
+    return write_bytes_atomic(path, buffer.getvalue())

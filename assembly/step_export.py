@@ -22,7 +22,6 @@ takes several times longer.
 from __future__ import annotations
 
 import io
-import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from assembly.files import write_bytes_atomic
 from fixators.export import FIXED_TIMESTAMP, canonical_styling
 
 if TYPE_CHECKING:
@@ -54,18 +54,6 @@ def _deterministic(text: bytes, timestamp: str) -> bytes:
     counter = iter(range(1, 1 << 30))
     text = _OCCURRENCE.sub(lambda m: b"NEXT_ASSEMBLY_USAGE_OCCURRENCE('%d'" % next(counter), text)
     return canonical_styling(text)
-
-
-def _write_atomically(path: Path, data: bytes) -> None:
-    """``data`` into ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        temporary.write_bytes(data)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
 
 
 def _check_names(names: Sequence[str]) -> None:
@@ -127,7 +115,7 @@ def write_assembly_step(path, bodies: Sequence[tuple[str, np.ndarray, np.ndarray
     assembly.label = ASSEMBLY_LABEL
     buffer = io.BytesIO()
     bd.export_step(assembly, buffer, write_pcurves=WRITE_PCURVES, timestamp=timestamp)
-    _write_atomically(path, _deterministic(buffer.getvalue(), timestamp))
+    write_bytes_atomic(path, _deterministic(buffer.getvalue(), timestamp))
     return path
 
 

@@ -12,22 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from assembly import AssemblyConfig, AssemblyError, Plan
+from assembly import AssemblyConfig, AssemblyError, Placement, Plan
 from assembly.planner import PortRequirements, Ports
-from bricks import BrickSpec
 from liquifab.project import Project
 
 PORT_OVERRIDES = ("inlet_ring", "illumination_ring", "inflation_ring")
 """``[fixator]`` keys that name port rings: honoured for a single brick; an assembly's plan chooses per step."""
-
-
-@dataclass(frozen=True)
-class Placement:
-    """A brick of the habitat: its name, lattice position and specification (in habitat axes)."""
-
-    name: str
-    position: tuple[int, int, int]
-    spec: BrickSpec
 
 
 @dataclass(frozen=True)
@@ -58,8 +48,7 @@ def placements_of(project: Project) -> tuple[Placement, ...]:
     config = project.assembly or AssemblyConfig()
     if config.layout == "explicit":
         return tuple(Placement(b.name, tuple(b.position), b.spec) for b in project.bricks)
-    generated = assembly.generate(config, {b.name: b.spec for b in project.bricks})
-    return tuple(Placement(p.name, tuple(p.position), p.spec) for p in generated)
+    return tuple(assembly.generate(config, {b.name: b.spec for b in project.bricks}))
 
 
 def port_requirements(project: Project) -> PortRequirements:
