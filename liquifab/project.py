@@ -55,6 +55,8 @@ OPTIONAL_TABLES: dict[str, type[BaseModel]] = {
 TOP_LEVEL_KEYS: tuple[str, ...] = ("brick", "bricks", *OPTIONAL_TABLES)
 BRICK_KEYS: tuple[str, ...] = ("name", "position", "size", "model", "volume", "edge_margin", "rings")
 RING_KEYS: tuple[str, ...] = ("face", "center", "r_in", "r_out", "r")
+BRICK_IGNORED_SOLVER_KEYS: tuple[str, ...] = ("levels",)
+"""``SolverSettings`` fields a project file may not set: they steer generic problems, not bricks."""
 POSITION_LIMIT = 10**6
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 _RING_INDEX = re.compile(r"\brings\[(\d+)\]")
@@ -190,6 +192,9 @@ def _build_project(raw: dict, source: str) -> Project:
     for name, model in OPTIONAL_TABLES.items():
         if name in raw:
             tables[name] = _optional_table(name, model, raw[name], messages)
+    if isinstance(raw.get("solver"), dict) and "levels" in raw["solver"]:
+        messages.append("solver.levels: applies to generic solver problems (solver.solve), not to bricks: a brick's "
+                        "levels run from its coarse edge down to edge_length_mm, halving (set edge_length_mm)")
     if messages:
         raise ProjectError(source, list(dict.fromkeys(messages)))  # a face = "all" ring repeats its problems
     solver = tables.get("solver") or SolverSettings()
@@ -337,12 +342,17 @@ def dumps_project(project: Project) -> str:
         data["brick"] = _brick_table(project.bricks[0], with_position=False)
     else:
         data["bricks"] = [_brick_table(b, with_position=True) for b in project.bricks]
-    data["solver"] = _model_table(project.solver)
+    data["solver"] = {k: v for k, v in _model_table(project.solver).items() if k not in BRICK_IGNORED_SOLVER_KEYS}
     for name in ("printer", "fixator", "rig", "assembly"):
         value = getattr(project, name)
         if value is not None:
             data[name] = _model_table(value)
-    header = f"# LiquiFab project (normalized from {Path(project.source).name})\n\n"
+    header = f"# LiquiFab project (normalized from {Path(project.source).name})\n"
+    if project.solver.edge_length_mm is None:
+        sizes = sorted({b.spec.size for b in project.bricks})
+        header += (f"# solver.edge_length_mm is unset: each brick's finest edge is size/40 "
+                   f"({', '.join(f'{x / 40:g} mm' for x in sizes)})\n")
+    header += "\n"
     return header + dumps_toml(data)
 
 

@@ -129,6 +129,10 @@ def solve_brick(spec: BrickSpec, settings: SolverSettings | None = None, *,
         target = float(volume)
     result = solve(replace(problem, volume=target), settings, levels=brick_levels(spec, settings), progress=progress,
                    should_stop=should_stop)
+    if result.converged and target is not None and abs(result.volume - target) > settings.volume_tolerance * target:
+        result = replace(result, converged=False,
+                         reason=f"volume {result.volume:.9g} mm³ misses the target {target:.9g} mm³ by more than "
+                                f"solver.volume_tolerance = {settings.volume_tolerance:g} (relative)")
     if spec.model == "shell" and result.thickness_min is not None and result.thickness_min < 0 and volume != "closing":
         try:
             hint = f"; the closing volume is about {named_volumes(spec, settings, uniform=False).closing:.0f} mm³"

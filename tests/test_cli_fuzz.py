@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from liquifab import cli
-from liquifab.project import Project, ProjectError, dumps_toml, loads_project
+from liquifab.project import Project, ProjectError, dumps_toml, load_project, loads_project
 from tests.conftest import EXAMPLES
 
 runner = CliRunner()
@@ -94,11 +94,15 @@ def mutate(document: dict, data) -> dict:
 @settings(max_examples=200)
 @given(st.binary(max_size=200))
 def test_random_bytes_never_crash_the_loader(blob):
-    try:
-        text = blob.decode("utf-8")
-    except UnicodeDecodeError:
-        return
-    load_text(text)
+    """Bytes as a file (not valid UTF-8 most of the time): load_project gives a Project or a ProjectError."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "fuzz.toml"
+        path.write_bytes(blob)
+        try:
+            load_project(path)
+        except ProjectError as error:
+            assert error.messages and all(isinstance(m, str) and m and "\n" not in m for m in error.messages)
+            assert str(error).startswith(f"{path}: ")
 
 
 @settings(max_examples=50)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from bricks import BrickSpec, Ring
+from fixators.testing import standin_liquid
 from liquifab.report import compare as C
 from liquifab.report.model import from_result
-from solver.result import CLOSURE, OUTER
-from fixators.testing import standin_liquid
+from solver.result import OUTER
 
 # tolerances stated in liquifab/report/README.md
 ROTATION_TOL_DEG = 0.1
@@ -127,8 +127,3 @@ def test_too_small_scan_is_rejected(asymmetric):
     _, model = asymmetric
     with pytest.raises(ValueError, match="too few"):
         C.compare(np.zeros((3, 3)), np.array([[0, 1, 2]]), model)
-
-
-def test_closure_faces_are_not_part_of_the_target(asymmetric):
-    _, model = asymmetric
-    assert not np.any(np.isin(model.labels[model.labels != CLOSURE], [CLOSURE]))

@@ -146,6 +146,9 @@ PROJECT_RULES = [
     (REFERENCE_TOML.replace("size = 80.0", 'size = "80"'), "brick.size: Input should be a valid number"),
     (REFERENCE_TOML.replace("size = 80.0", "size = 1979-05-27"), "brick.size: Input should be a valid number"),
     (REFERENCE_TOML + "[solver]\nlevels = 99\n", "solver.levels: Input should be less than or equal to 6"),
+    (REFERENCE_TOML + "[solver]\nlevels = 2\n", "solver.levels: applies to generic solver problems (solver.solve), not to "
+                                                "bricks: a brick's levels run from its coarse edge down to edge_length_mm, "
+                                                "halving (set edge_length_mm)"),
     (REFERENCE_TOML + "[solver]\nspeed = 1\n", "solver.speed: unknown key (allowed: edge_length_mm, levels, max_iterations, tolerance, volume_tolerance)"),
     ("solver = 3\n" + REFERENCE_TOML, "solver: must be a table (got an integer)"),
     ("[brick\n", "line 1, column 7: TOML syntax error: Expected ']' at the end of a table declaration"),
@@ -237,7 +240,7 @@ def test_examples_round_trip(name):
 
 
 def test_round_trip_with_every_optional_table():
-    text = REFERENCE_TOML + "[solver]\nlevels = 2\n"
+    text = REFERENCE_TOML + "[solver]\nmax_iterations = 200\n"
     for table in ("printer", "fixator", "rig", "assembly"):
         text += f"[{table}]\n"
     try:
@@ -245,7 +248,7 @@ def test_round_trip_with_every_optional_table():
     except ProjectError as error:  # a table whose owner has not shipped its model yet
         pytest.skip(str(error))
     again = loads_project(dumps_project(project))
-    assert again == project and again.solver.levels == 2
+    assert again == project and again.solver.max_iterations == 200
 
 
 @st.composite
@@ -257,7 +260,7 @@ def projects(draw) -> Project:
         bricks = (PlacedBrick("brick", (0, 0, 0), specs[0]),)
     else:
         bricks = tuple(PlacedBrick(f"b{i}", p, s) for i, (p, s) in enumerate(zip(positions, specs, strict=True)))
-    solver = SolverSettings(levels=draw(st.integers(1, 6)), tolerance=draw(st.floats(1e-8, 1e-2)),
+    solver = SolverSettings(tolerance=draw(st.floats(1e-8, 1e-2)),  # levels: not a project setting (bricks)
                             edge_length_mm=draw(st.none() | st.floats(0.01, 10.0)))
     return Project(source="<generated>", bricks=bricks, solver=solver)
 

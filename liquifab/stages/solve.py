@@ -9,6 +9,10 @@ from __future__ import annotations
 
 from liquifab.stages import Context, Stage, StageError, StageReport
 
+THIN_WALL_WARNING_MM = 1.0
+"""A solved wall thinner than this is reported as a warning: the paper's prototypes have 3–5 mm walls, and a
+sub-millimetre shell (the closing volume gives ~0.1 mm) is unlikely to survive demolding."""
+
 
 def _progress_reporter(context: Context, label: str):
     """A rich progress bar over the refinement levels (iterations shown in the description)."""
@@ -53,6 +57,7 @@ def run(context: Context) -> StageReport:
     summary = {}
     several = len(project.bricks) > 1
     failed: list[str] = []
+    warnings: list[str] = []
     for brick in project.bricks:
         labels[brick.spec.canonical()[0]] = brick.name
         result = cache.get(brick.spec)
@@ -68,7 +73,16 @@ def run(context: Context) -> StageReport:
                     "thickness_max_mm", "thickness_mean_mm", "vertices"):
             summary[prefix + key] = numbers[key]
         summary[prefix + "cure_distance_mm"] = cure_distance(result)
+        thin = numbers.get("thickness_min_mm")
+        if result.converged and thin is not None and thin < THIN_WALL_WARNING_MM:
+            warnings.append(f"{brick.name}: thinnest wall {thin:.2f} mm < {THIN_WALL_WARNING_MM:g} mm: the cured shell "
+                            f"may break when demolded; a larger volume thickens it")
     summary["distinct_solves"] = cache.solves
+    if warnings:
+        summary["warnings"] = "; ".join(warnings)
+        for warning in warnings:
+            if context.console is not None:
+                context.console.print(f"[yellow]warning[/yellow]: {warning}", highlight=False)
     context.solutions = solutions
     if failed:  # written (solution.json says converged: false and why), marked FAILED; nothing is built on it
         return StageReport(files=tuple(files), summary=summary, ok=False, message="; ".join(failed))
