@@ -110,3 +110,17 @@ def test_checker_fails_on_a_wrong_plan(small_assembly, tmp_path):
     placement_file.write_text(json.dumps(placement, indent=1, sort_keys=True))
     problems = check_output(moved)
     assert any(part["name"] in p for p in problems), problems
+
+
+@pytest.mark.slow
+def test_rig_program_command_writes_the_build_s_program(small_assembly, tmp_path):
+    """Issue 19: the rig stage reads its ports from the plan whichever command runs it, so `liquifab rig program`
+    and `liquifab build` write the same rig.gcode."""
+    project = tmp_path / "small-assembly.toml"
+    project.write_text((EXAMPLES / "small-assembly.toml").read_text(encoding="utf-8") + COARSE, encoding="utf-8")
+    out = tmp_path / "rig-only"
+    run = subprocess.run([sys.executable, "-m", "liquifab", "rig", "program", str(project), "-o", str(out)],
+                         capture_output=True, text=True, timeout=1500)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert (out / "rig.gcode").read_bytes() == (small_assembly / "rig.gcode").read_bytes()
+    assert "; liquifab:ports" in (out / "rig.gcode").read_text()

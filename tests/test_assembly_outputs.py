@@ -142,3 +142,29 @@ def test_port_rings_respect_requirements():
     assert ports.inlet == "+z#0"                 # widest enough ring on another face (+x is 1 mm wide)
     assert ports.inflation == "-z#0"             # nothing on -x (opposite the UV port): a ring carrying no other port
     assert choose_ports(spec, [Face.PZ], PortRequirements(illumination_min_r_in=8.0)) is None
+
+
+def test_bare_faces_against_cured_bricks_get_no_part():
+    """Two bricks may touch on faces without rings (no bond): the later one still has a cured brick there, so the
+    plan lists that face as against a cured brick and its variant gets no panel on it."""
+    ref = reference()
+    bare_py = reference(faces=("+x", "-x", "-y", "+z", "-z"))   # no ring on +y
+    bare_my = reference(faces=("+x", "-x", "+y", "+z", "-z"))   # no ring on -y
+    placements = [assembly.Placement("a", (0, 0, 0), bare_py), assembly.Placement("b", (1, 0, 0), ref),
+                  assembly.Placement("c", (1, 1, 0), ref), assembly.Placement("d", (0, 1, 0), bare_my)]
+    plan = assembly.plan(placements)
+    facts = {s.brick: s for s in plan.steps}
+    later = max(("a", "d"), key=lambda name: facts[name].index)
+    bare = Face.PY if later == "a" else Face.NY
+    step = facts[later]
+    assert bare in step.against_cured and bare not in step.held_faces
+    variant = plan.variants[step.variant]
+    assert step.to_variant.face(bare) in variant.against_cured
+    from fixators import FixatorConfig, PrinterConfig
+    from fixators.layout import plan_layout
+
+    canon = placements[[p.name for p in placements].index(later)].spec.canonical()[0]
+    ports = FixatorConfig(inlet_ring=variant.ports.inlet, illumination_ring=variant.ports.illumination,
+                          inflation_ring=variant.ports.inflation)
+    layout = plan_layout(canon, PrinterConfig().settings(), ports, variant.held_faces, variant.against_cured)
+    assert step.to_variant.face(bare) not in layout.panel_faces

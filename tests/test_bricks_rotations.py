@@ -138,3 +138,23 @@ def test_a_chiral_brick_and_its_mirror_image_differ_under_rotations():
     mirror = spec.rotated(MIRRORS[0])
     canonical = spec.canonical()[0]
     assert all(mirror.rotated(r) != canonical for r in ROTATIONS)
+
+
+def test_ring_labels_follow_the_rings_through_every_rotation():
+    """Labels count rings per face in order, and ``rotated`` sorts rings: the label map must name the same
+    physical ring (same centre in 3D, same radii) on both sides, also with two rings on one face."""
+    from bricks import BrickSpec, Ring
+    from bricks.rotations import ROTATIONS
+
+    spec = BrickSpec(size=80.0, volume=6e4, rings=[Ring(face="+z", center=(-15.0, 0.0), r_in=5.0, r_out=8.0),
+                                                   Ring(face="+z", center=(12.0, 3.0), r_in=6.0, r_out=9.0),
+                                                   Ring(face="-x", r_in=20.0, r_out=25.0)])
+    before = {g.label: g for g in spec.ring_geometries()}
+    for rotation in ROTATIONS:
+        after = {g.label: g for g in spec.rotated(rotation).ring_geometries()}
+        labels = spec.ring_labels_rotated(rotation)
+        assert sorted(labels) == sorted(before) and sorted(labels.values()) == sorted(after)
+        for old, new in labels.items():
+            a, b = before[old], after[new]
+            assert b.face == rotation.face(a.face) and (a.r_in, a.r_out) == (b.r_in, b.r_out)
+            assert max(abs(x - y) for x, y in zip(rotation.apply(a.center), b.center, strict=True)) < 1e-9
