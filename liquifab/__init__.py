@@ -1,7 +1,10 @@
-"""LiquiFab CAD front door: project files, the ``liquifab`` command, the stage registry, atomic outputs.
+"""LiquiFab CAD front door: project files, the ``liquifab`` command, the stage registry, atomic outputs, and the
+same in Python (:mod:`liquifab.api`).
 
-    >>> from liquifab.project import load_project      # doctest: +SKIP
-    >>> project = load_project("examples/reference-brick.toml")  # doctest: +SKIP
+    >>> import liquifab                                       # doctest: +SKIP
+    >>> job = liquifab.load("examples/reference-brick.toml")  # doctest: +SKIP
+    >>> job.solve()["brick"].area, job.plan().steps[0].ports  # doctest: +SKIP
+    >>> job.write("out/ref")                                  # doctest: +SKIP
 """
 
 from importlib.metadata import PackageNotFoundError, version
@@ -10,3 +13,14 @@ try:
     __version__ = version("liquifab")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
+
+
+def load(path, console=None):
+    """Read a project file and return its :class:`liquifab.api.Job` (``check``, ``solve``, ``plan``, ``fixators``,
+    ``write``)."""
+    from liquifab.api import load as _load
+
+    return _load(path, console=console)
+
+
+__all__ = ["__version__", "load"]
