@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
+from assembly.errors import AssemblyError
 from bricks.rotations import IDENTITY, CubeRotation
 from bricks.spec import BrickSpec
 
@@ -55,7 +56,7 @@ def _resolve(types: BrickType | Sequence[BrickType]) -> list[BrickSpec]:
             spec, rotation = item
             specs.append(spec if rotation == IDENTITY else spec.rotated(rotation))
     if not specs:
-        raise ValueError("brick_types: at least one brick type is required")
+        raise AssemblyError("brick_types: at least one brick type is required")
     return specs
 
 
@@ -74,7 +75,7 @@ def _place(specs: list[BrickSpec], cells: Iterable[Position], origin: Position, 
 def _box(nx: int, ny: int, nz: int) -> list[Position]:
     for n, axis in ((nx, "nx"), (ny, "ny"), (nz, "nz")):
         if int(n) < 1:
-            raise ValueError(f"{axis}: must be ≥ 1 (got {n})")
+            raise AssemblyError(f"{axis}: must be ≥ 1 (got {n})")
     return [(i, j, k) for k in range(nz) for j in range(ny) for i in range(nx)]
 
 
@@ -82,7 +83,7 @@ def line(spec: BrickType | Sequence[BrickType], n: int, axis: str = "x", *, orig
          prefix: str = "b") -> tuple[Placement, ...]:
     """``n`` bricks in a row along ``axis``; several types alternate (type ``t mod len(types)``)."""
     if axis not in ("x", "y", "z"):
-        raise ValueError(f"axis: must be x, y or z (got {axis!r})")
+        raise AssemblyError(f"axis: must be x, y or z (got {axis!r})")
     shape = [1, 1, 1]
     shape["xyz".index(axis)] = int(n)
     return grid(spec, *shape, origin=origin, prefix=prefix)
@@ -100,7 +101,7 @@ def hollow_shell(spec: BrickType | Sequence[BrickType], nx: int, ny: int, nz: in
     """The bricks on the boundary of an ``nx × ny × nz`` box (each ≥ 3), leaving a closed cavity inside."""
     for n, axis in ((nx, "nx"), (ny, "ny"), (nz, "nz")):
         if int(n) < 3:
-            raise ValueError(f"{axis}: a hollow shell needs ≥ 3 (got {n})")
+            raise AssemblyError(f"{axis}: a hollow shell needs ≥ 3 (got {n})")
     cells = [c for c in _box(nx, ny, nz)
              if c[0] in (0, nx - 1) or c[1] in (0, ny - 1) or c[2] in (0, nz - 1)]
     return _place(_resolve(spec), cells, origin, prefix)
@@ -112,12 +113,12 @@ def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> t
     ``bricks`` maps the project's brick names to their specs; ``config`` is an :class:`AssemblyConfig`.
     """
     if config.layout == "explicit":
-        raise ValueError("layout: 'explicit' places the [[bricks]] themselves; nothing to generate")
+        raise AssemblyError("layout: 'explicit' places the [[bricks]] themselves; nothing to generate")
     types = []
     for t, ref in enumerate(config.brick_types):
         if ref.brick not in bricks:
             known = ", ".join(sorted(bricks)) or "none"
-            raise ValueError(f"brick_types[{t}].brick: no brick named {ref.brick!r} (bricks: {known})")
+            raise AssemblyError(f"brick_types[{t}].brick: no brick named {ref.brick!r} (bricks: {known})")
         types.append((bricks[ref.brick], rotation_from_quarter_turns(ref.rotation)))
     nx, ny, nz = config.shape
     if config.layout == "shell":

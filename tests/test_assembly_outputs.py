@@ -168,3 +168,25 @@ def test_bare_faces_against_cured_bricks_get_no_part():
                           inflation_ring=variant.ports.inflation)
     layout = plan_layout(canon, PrinterConfig().settings(), ports, variant.held_faces, variant.against_cured)
     assert step.to_variant.face(bare) not in layout.panel_faces
+
+
+def test_habitat_models_read_back(tmp_path):
+    """habitat.glb / .obj: one node per brick named by step and brick, placed in mm, identical bytes each time."""
+    from assembly.habitat_export import write_habitat_models
+
+    placements = assembly.line(reference(), 3, axis="z")
+    plan = assembly.plan(placements)
+    solution = fake_solve(reference())
+    bodies = [(s.index, s.brick, solution.vertices + np.array(s.position) * L, solution.liquid_faces) for s in plan.steps]
+    first = write_habitat_models(tmp_path / "a", bodies)
+    second = write_habitat_models(tmp_path / "b", list(reversed(bodies)))
+    assert [p.read_bytes() for p in first] == [p.read_bytes() for p in second]
+    scene = trimesh.load(tmp_path / "a" / "habitat.glb")
+    names = sorted(scene.graph.nodes_geometry)
+    assert names == [f"step{s.index:02d}-{s.brick}" for s in plan.steps]
+    for step in plan.steps:
+        mesh = scene.geometry[f"step{step.index:02d}-{step.brick}"]
+        assert mesh.volume == pytest.approx(solution.volume, rel=1e-6)
+        assert np.allclose(mesh.bounds.mean(axis=0), np.array(step.position) * L, atol=1.0)
+    text = (tmp_path / "a" / "habitat.obj").read_text()
+    assert [line[2:] for line in text.splitlines() if line.startswith("o ")] == names

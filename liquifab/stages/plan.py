@@ -1,8 +1,9 @@
 """The ``plan`` stage: place and order the bricks; the plan is the one source of every per-step fact.
 
 Leaves ``context.habitat`` (placements and :class:`assembly.Plan`) for the fixator and rig stages. For an
-assembly it writes ``plan.json``, ``plan.md``, ``assembly.step`` (every brick's full solved body as a named
-solid) and ``build-order.png`` (see ``assembly/README.md``); a lone brick's one-step plan writes nothing.
+assembly it writes ``plan.json``, ``plan.md``, ``assembly.step`` (every brick's solved body as a named solid),
+``habitat.glb`` / ``habitat.obj`` (every cured shell placed, named by step and brick) and ``build-order.png``
+(see ``assembly/README.md``); a lone brick's one-step plan writes nothing.
 """
 
 from __future__ import annotations
@@ -88,6 +89,11 @@ def run(context: Context) -> StageReport:
     meshes = habitat_meshes(context)
     files = assembly.write_outputs(context.out_dir, plan, habitat.placements, volumes=volumes, bodies=bodies,
                                    meshes=meshes, picture=config.picture)
+    if meshes:
+        from assembly.habitat_export import write_habitat_models
+
+        by_brick = {s.brick: s.index for s in plan.steps}
+        files += write_habitat_models(context.out_dir, [(by_brick[name], name, *mesh) for name, mesh in meshes.items()])
     total = sum(volumes.values()) if len(volumes) == len(habitat.placements) else None
     summary = {
         "bricks": len(plan.steps), "fixator variants": plan.fixator_variants,
