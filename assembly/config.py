@@ -23,6 +23,8 @@ Count = Annotated[int, Field(ge=1, le=100, description="Number of bricks along o
 Index = Annotated[int, Field(ge=-10_000, le=10_000, description="Lattice index (−10000 … 10000).")]
 
 DEFAULT_PORT_ORDER: tuple[Face, ...] = (Face.PZ, Face.PX, Face.PY, Face.NX, Face.NY, Face.NZ)
+EMPTY_CELLS = frozenset(".  ")
+"""Characters of a voxel layer that are no brick."""
 
 
 class BrickTypeRef(BaseModel):
@@ -73,9 +75,22 @@ class AssemblyConfig(BaseModel):
 
     model_config = _FROZEN
 
-    layout: Literal["explicit", "line", "grid", "shell"] = Field(
+    layout: Literal["explicit", "line", "grid", "shell", "voxels"] = Field(
         default="explicit",
-        description="explicit: the [[bricks]] with their positions; line / grid / shell: generated from brick_types.")
+        description="explicit: the [[bricks]] with their positions; line / grid / shell: generated from brick_types; "
+                    "voxels: drawn cell by cell in `layers` with the `legend`.")
+    layers: tuple[tuple[str, ...], ...] = Field(
+        default=(), max_length=1000,
+        description="voxels: one list of rows per layer k = 0, 1, …; row j = 0 first, one character per cell i: '.' "
+                    "(or ' ') empty, any other character a brick of that legend entry; no unit.")
+    legend: dict[str, BrickTypeRef] = Field(
+        default_factory=dict,
+        description="voxels: brick type of each layer character, e.g. {A = {brick = \"ref\"}, B = {brick = \"tube\", "
+                    "rotation = [0, 1, 0]}}.")
+    openings: tuple[tuple[Index, Index, Index], ...] = Field(
+        default=(), max_length=100_000,
+        description="Cells (i, j, k) removed from a generated layout (doors, windows), relative to `origin`; each must "
+                    "be a cell of the layout.")
     shape: tuple[Count, Count, Count] = Field(
         default=(1, 1, 1), description="Bricks along x, y, z (each 1–100; no unit). line: one entry > 1; "
                                        "shell: the outer size of the hollow box.")
@@ -101,10 +116,49 @@ class AssemblyConfig(BaseModel):
 
     @model_validator(mode="after")
     def _layout(self) -> AssemblyConfig:
+        if self.layout == "voxels":
+            return self._voxels()
+        if self.layers or self.legend:
+            raise ValueError(f"layers: only for layout = \"voxels\" (layout is {self.layout!r})")
         if self.layout != "explicit" and not self.brick_types:
             raise ValueError(f"brick_types: at least one brick type is required for layout = {self.layout!r}")
         if self.layout == "line" and sum(1 for n in self.shape if n > 1) > 1:
             raise ValueError(f"shape: a line has at most one entry > 1 (got {list(self.shape)})")
         if self.layout == "shell" and min(self.shape) < 3:
             raise ValueError(f"shape: a hollow shell needs each entry ≥ 3 (got {list(self.shape)})")
+        if self.layout == "explicit" and self.openings:
+            raise ValueError("openings: only for a generated layout (leave the bricks out of [[bricks]] instead)")
         return self
+
+    def _voxels(self) -> AssemblyConfig:
+        if not self.layers:
+            raise ValueError("layers: at least one layer of rows is required for layout = \"voxels\"")
+        if self.brick_types:
+            raise ValueError("brick_types: not used by layout = \"voxels\" (give the types in `legend`)")
+        for key in self.legend:
+            if len(key) != 1 or key in EMPTY_CELLS:
+                raise ValueError(f"legend.{key}: a legend key is one character other than '.' and ' '")
+        for k, rows in enumerate(self.layers):
+            for j, row in enumerate(rows):
+                for i, char in enumerate(row):
+                    if char not in EMPTY_CELLS and char not in self.legend:
+                        known = ", ".join(sorted(self.legend)) or "none"
+                        raise ValueError(f"layers[{k}][{j}]: cell ({i}, {j}, {k}) is {char!r}, which is not in the "
+                                         f"legend (keys: {known}; '.' is an empty cell)")
+        cells = set(self.voxel_cells())
+        for n, cell in enumerate(self.openings):
+            if tuple(cell) not in cells:
+                raise ValueError(f"openings[{n}]: cell {tuple(cell)} is not a brick of the layers")
+        if len(cells) == len(self.openings):
+            raise ValueError("layers: no brick left (every cell is empty or an opening)")
+        return self
+
+    def voxel_cells(self) -> dict[tuple[int, int, int], str]:
+        """voxels: every drawn brick cell (i, j, k) and its legend key, openings not removed."""
+        found = {}
+        for k, rows in enumerate(self.layers):
+            for j, row in enumerate(rows):
+                for i, char in enumerate(row):
+                    if char not in EMPTY_CELLS:
+                        found[(i, j, k)] = char
+        return found

@@ -114,6 +114,8 @@ def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> t
     """
     if config.layout == "explicit":
         raise AssemblyError("layout: 'explicit' places the [[bricks]] themselves; nothing to generate")
+    if config.layout == "voxels":
+        return _without(voxels(config, bricks, prefix=prefix), config.openings, config.origin)
     types = []
     for t, ref in enumerate(config.brick_types):
         if ref.brick not in bricks:
@@ -122,5 +124,34 @@ def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> t
         types.append((bricks[ref.brick], rotation_from_quarter_turns(ref.rotation)))
     nx, ny, nz = config.shape
     if config.layout == "shell":
-        return hollow_shell(types, nx, ny, nz, origin=config.origin, prefix=prefix)
-    return grid(types, nx, ny, nz, origin=config.origin, prefix=prefix)
+        return _without(hollow_shell(types, nx, ny, nz, origin=config.origin, prefix=prefix), config.openings,
+                        config.origin)
+    return _without(grid(types, nx, ny, nz, origin=config.origin, prefix=prefix), config.openings, config.origin)
+
+
+def voxels(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> tuple[Placement, ...]:
+    """The bricks a ``voxels`` layout draws: each cell's legend entry, turned as it says, at ``origin + (i, j, k)``."""
+    types = {}
+    for key, ref in config.legend.items():
+        if ref.brick not in bricks:
+            known = ", ".join(sorted(bricks)) or "none"
+            raise AssemblyError(f"legend.{key}.brick: no brick named {ref.brick!r} (bricks: {known})")
+        rotation = rotation_from_quarter_turns(ref.rotation)
+        types[key] = bricks[ref.brick] if rotation == IDENTITY else bricks[ref.brick].rotated(rotation)
+    o = config.origin
+    return tuple(Placement(_name(prefix, (o[0] + i, o[1] + j, o[2] + k)), (o[0] + i, o[1] + j, o[2] + k), types[key])
+                 for (i, j, k), key in sorted(config.voxel_cells().items(), key=lambda c: (c[0][2], c[0][1], c[0][0])))
+
+
+def _without(placements: tuple[Placement, ...], openings, origin: Position) -> tuple[Placement, ...]:
+    """The layout with the opening cells (relative to ``origin``) taken out; every opening must be a brick."""
+    if not openings:
+        return placements
+    at = {p.position: p for p in placements}
+    removed = set()
+    for n, cell in enumerate(openings):
+        p = (origin[0] + cell[0], origin[1] + cell[1], origin[2] + cell[2])
+        if p not in at:
+            raise AssemblyError(f"openings[{n}]: cell {tuple(cell)} is not a brick of the layout")
+        removed.add(p)
+    return tuple(pl for pl in placements if pl.position not in removed)

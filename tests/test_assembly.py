@@ -316,3 +316,41 @@ def test_grid_of_one_type_one_solve_per_distinct_configuration():
     for p in assembly.grid(reference(), 6, 6, 6):
         grid_cache.get(p.spec)
     assert grid_cache.solves == 1
+
+
+def test_voxel_layout_with_legend_and_openings():
+    """Issue 17 item 1: a habitat drawn layer by layer, with two brick types (one turned) and a door."""
+    ref = reference()
+    tube = reference(faces=("+x", "-x", "+z", "-z"))
+    config = AssemblyConfig(layout="voxels", layers=[["ABA", "A.A", "AAA"], ["AAA", "A.A", "AAA"]],
+                            legend={"A": {"brick": "ref"}, "B": {"brick": "tube", "rotation": (0, 0, 1)}},
+                            openings=[(1, 0, 1)], origin=(10, 0, 0))
+    placements = assembly.generate(config, {"ref": ref, "tube": tube})
+    at = {p.position: p for p in placements}
+    assert len(placements) == 8 + 8 - 1 and (11, 0, 1) not in at and (11, 1, 0) not in at
+    assert at[(11, 0, 0)].spec == tube.rotated(CubeRotation.about_axis("z", 1))  # B, turned a quarter about z
+    assert at[(10, 0, 0)].spec == ref and at[(10, 0, 0)].name == "b_10_0_0"
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"layers": [["AX"]]}, r"layers\[0\]\[0\]: cell \(1, 0, 0\) is 'X', which is not in the legend \(keys: A"),
+    ({"openings": [(5, 5, 5)]}, r"openings\[0\]: cell \(5, 5, 5\) is not a brick of the layers"),
+    ({"legend": {"AB": {"brick": "ref"}}, "layers": [["A"]]}, "legend.AB: a legend key is one character"),
+    ({"layers": []}, "at least one layer"),
+    ({"brick_types": [{"brick": "ref"}]}, "brick_types: not used by layout"),
+])
+def test_voxel_layout_errors_name_the_cell(changes, message):
+    base = {"layout": "voxels", "layers": [["AA"]], "legend": {"A": {"brick": "ref"}}}
+    with pytest.raises(ValueError, match=message):
+        AssemblyConfig(**{**base, **changes})
+
+
+def test_openings_in_a_grid_and_unknown_legend_brick():
+    ref = reference()
+    config = AssemblyConfig(layout="grid", shape=(3, 1, 2), brick_types=[{"brick": "ref"}], openings=[(1, 0, 0)])
+    assert (1, 0, 0) not in {p.position for p in assembly.generate(config, {"ref": ref})}
+    with pytest.raises(AssemblyError, match=r"openings\[0\]: cell \(7, 0, 0\) is not a brick"):
+        assembly.generate(config.model_copy(update={"openings": ((7, 0, 0),)}), {"ref": ref})
+    voxels = AssemblyConfig(layout="voxels", layers=[["A"]], legend={"A": {"brick": "nope"}})
+    with pytest.raises(AssemblyError, match=r"legend.A.brick: no brick named 'nope' \(bricks: ref\)"):
+        assembly.generate(voxels, {"ref": ref})
