@@ -83,6 +83,11 @@ class AssemblyConfig(BaseModel):
         default=(), max_length=1000,
         description="voxels: one list of rows per layer k = 0, 1, …; row j = 0 first, one character per cell i: '.' "
                     "(or ' ') empty, any other character a brick of that legend entry; no unit.")
+    cells_file: str | None = Field(
+        default=None, min_length=1, max_length=1000,
+        description="voxels: the cells from a file instead of `layers`, relative to the project file: a CSV with the "
+                    "columns i, j, k, type (a legend key), or a .npy integer array indexed [i, j, k] (0 empty, n the "
+                    "legend key \"n\").")
     legend: dict[str, BrickTypeRef] = Field(
         default_factory=dict,
         description="voxels: brick type of each layer character, e.g. {A = {brick = \"ref\"}, B = {brick = \"tube\", "
@@ -118,7 +123,7 @@ class AssemblyConfig(BaseModel):
     def _layout(self) -> AssemblyConfig:
         if self.layout == "voxels":
             return self._voxels()
-        if self.layers or self.legend:
+        if self.layers or self.legend or self.cells_file:
             raise ValueError(f"layers: only for layout = \"voxels\" (layout is {self.layout!r})")
         if self.layout != "explicit" and not self.brick_types:
             raise ValueError(f"brick_types: at least one brick type is required for layout = {self.layout!r}")
@@ -131,8 +136,12 @@ class AssemblyConfig(BaseModel):
         return self
 
     def _voxels(self) -> AssemblyConfig:
+        if self.cells_file is not None:
+            if self.layers:
+                raise ValueError("cells_file: give the cells either in `layers` or in `cells_file`, not both")
+            return self
         if not self.layers:
-            raise ValueError("layers: at least one layer of rows is required for layout = \"voxels\"")
+            raise ValueError("layers: at least one layer of rows is required for layout = \"voxels\" (or a cells_file)")
         if self.brick_types:
             raise ValueError("brick_types: not used by layout = \"voxels\" (give the types in `legend`)")
         for key in self.legend:

@@ -107,7 +107,7 @@ def hollow_shell(spec: BrickType | Sequence[BrickType], nx: int, ny: int, nz: in
     return _place(_resolve(spec), cells, origin, prefix)
 
 
-def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> tuple[Placement, ...]:
+def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b", base_dir=None) -> tuple[Placement, ...]:
     """The placements of a generated ``[assembly]`` layout (``line``, ``grid`` or ``shell``).
 
     ``bricks`` maps the project's brick names to their specs; ``config`` is an :class:`AssemblyConfig`.
@@ -115,7 +115,7 @@ def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> t
     if config.layout == "explicit":
         raise AssemblyError("layout: 'explicit' places the [[bricks]] themselves; nothing to generate")
     if config.layout == "voxels":
-        return _without(voxels(config, bricks, prefix=prefix), config.openings, config.origin)
+        return _without(voxels(config, bricks, prefix=prefix, base_dir=base_dir), config.openings, config.origin)
     types = []
     for t, ref in enumerate(config.brick_types):
         if ref.brick not in bricks:
@@ -129,8 +129,57 @@ def generate(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> t
     return _without(grid(types, nx, ny, nz, origin=config.origin, prefix=prefix), config.openings, config.origin)
 
 
-def voxels(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> tuple[Placement, ...]:
-    """The bricks a ``voxels`` layout draws: each cell's legend entry, turned as it says, at ``origin + (i, j, k)``."""
+def read_cells(path) -> dict[Position, str]:
+    """A voxel layout's cells from a file: CSV with columns ``i, j, k, type`` or a ``.npy`` integer array indexed
+    ``[i, j, k]`` (0 empty, ``n`` the legend key ``"n"``). AssemblyError naming the file, row or cell."""
+    import csv
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise AssemblyError(f"cells_file: {path}: no such file")
+    cells: dict[Position, str] = {}
+    if path.suffix.lower() == ".npy":
+        import numpy as np
+
+        try:
+            array = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as error:
+            raise AssemblyError(f"cells_file: {path}: not a numpy array file ({error})") from None
+        if array.ndim != 3 or array.dtype.kind not in "iub":
+            raise AssemblyError(f"cells_file: {path}: needs a 3-D integer array [i, j, k] (got {array.ndim}-D "
+                                f"{array.dtype})")
+        for i, j, k in zip(*np.nonzero(array), strict=True):
+            cells[(int(i), int(j), int(k))] = str(int(array[i, j, k]))
+        return cells
+    with path.open(newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    for n, row in enumerate(rows, start=2):
+        try:
+            cell = (int(row["i"]), int(row["j"]), int(row["k"]))
+            key = row["type"].strip()
+        except (KeyError, TypeError, ValueError, AttributeError):
+            raise AssemblyError(f"cells_file: {path}: line {n}: needs integer columns i, j, k and a type "
+                                f"(got {dict(row)})") from None
+        if cell in cells:
+            raise AssemblyError(f"cells_file: {path}: line {n}: cell {cell} is given twice")
+        cells[cell] = key
+    return cells
+
+
+def voxels(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b", base_dir=None) -> tuple[Placement, ...]:
+    """The bricks a ``voxels`` layout draws: each cell's legend entry, turned as it says, at ``origin + (i, j, k)``
+    (cells from ``layers``, or from ``cells_file`` relative to ``base_dir``)."""
+    from pathlib import Path
+
+    if config.cells_file is not None:
+        drawn = read_cells(Path(base_dir or ".") / config.cells_file)
+        for cell, key in drawn.items():
+            if key not in config.legend:
+                known = ", ".join(sorted(config.legend)) or "none"
+                raise AssemblyError(f"cells_file: cell {cell} has type {key!r}, which is not in the legend (keys: {known})")
+    else:
+        drawn = config.voxel_cells()
     types = {}
     for key, ref in config.legend.items():
         if ref.brick not in bricks:
@@ -140,7 +189,7 @@ def voxels(config, bricks: Mapping[str, BrickSpec], *, prefix: str = "b") -> tup
         types[key] = bricks[ref.brick] if rotation == IDENTITY else bricks[ref.brick].rotated(rotation)
     o = config.origin
     return tuple(Placement(_name(prefix, (o[0] + i, o[1] + j, o[2] + k)), (o[0] + i, o[1] + j, o[2] + k), types[key])
-                 for (i, j, k), key in sorted(config.voxel_cells().items(), key=lambda c: (c[0][2], c[0][1], c[0][0])))
+                 for (i, j, k), key in sorted(drawn.items(), key=lambda c: (c[0][2], c[0][1], c[0][0])))
 
 
 def _without(placements: tuple[Placement, ...], openings, origin: Position) -> tuple[Placement, ...]:

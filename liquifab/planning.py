@@ -48,7 +48,7 @@ def placements_of(project: Project) -> tuple[Placement, ...]:
     config = project.assembly or AssemblyConfig()
     if config.layout == "explicit":
         return tuple(Placement(b.name, tuple(b.position), b.spec) for b in project.bricks)
-    return tuple(assembly.generate(config, {b.name: b.spec for b in project.bricks}))
+    return tuple(assembly.generate(config, {b.name: b.spec for b in project.bricks}, base_dir=project.base_dir))
 
 
 def port_requirements(project: Project) -> PortRequirements:

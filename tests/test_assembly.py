@@ -354,3 +354,21 @@ def test_openings_in_a_grid_and_unknown_legend_brick():
     voxels = AssemblyConfig(layout="voxels", layers=[["A"]], legend={"A": {"brick": "nope"}})
     with pytest.raises(AssemblyError, match=r"legend.A.brick: no brick named 'nope' \(bricks: ref\)"):
         assembly.generate(voxels, {"ref": ref})
+
+
+def test_voxel_cells_from_csv_and_npy(tmp_path):
+    ref = reference()
+    (tmp_path / "cells.csv").write_text("i,j,k,type\n0,0,0,A\n1,0,0,A\n1,0,1,A\n")
+    config = AssemblyConfig(layout="voxels", cells_file="cells.csv", legend={"A": {"brick": "ref"}})
+    placed = assembly.generate(config, {"ref": ref}, base_dir=tmp_path)
+    assert sorted(p.position for p in placed) == [(0, 0, 0), (1, 0, 0), (1, 0, 1)]
+    grid3 = np.zeros((2, 1, 2), dtype=np.int8)
+    grid3[0, 0, 0] = grid3[1, 0, 0] = 1
+    np.save(tmp_path / "cells.npy", grid3)
+    config = AssemblyConfig(layout="voxels", cells_file="cells.npy", legend={"1": {"brick": "ref"}})
+    assert sorted(p.position for p in assembly.generate(config, {"ref": ref}, base_dir=tmp_path)) == [(0, 0, 0), (1, 0, 0)]
+    (tmp_path / "bad.csv").write_text("i,j,k,type\n0,0,0,A\nx,0,0,A\n")
+    with pytest.raises(AssemblyError, match=r"bad.csv: line 3: needs integer columns"):
+        assembly.generate(config.model_copy(update={"cells_file": "bad.csv"}), {"ref": ref}, base_dir=tmp_path)
+    with pytest.raises(AssemblyError, match=r"cell \(0, 0, 0\) has type 'A', which is not in the legend \(keys: 1\)"):
+        assembly.generate(config.model_copy(update={"cells_file": "cells.csv"}), {"ref": ref}, base_dir=tmp_path)
