@@ -46,8 +46,24 @@ def send(
         float, typer.Option(min=0.0, help="Real seconds per program second (use the simulator's --time-scale)")
     ] = 1.0,
     keepalive_s: Annotated[float, typer.Option(min=0.0, help="The rig's busy: interval in s")] = 2.0,
+    uv_watchdog_s: Annotated[
+        float, typer.Option(min=0.001, max=600.0, help="UV watchdog: s beyond a UV line's planned time without a "
+                            "reply before the UV is switched off (then M112 if the rig stays silent)")
+    ] = 2.0,
+    confirm: Annotated[
+        bool, typer.Option(help="marlin / klipper programs: M400 after each move, dwell, valve, jet and UV line; "
+                           "journal the line after its ok")
+    ] = True,
+    yes: Annotated[
+        bool, typer.Option("--yes", help="Confirm operator steps (@pause) without asking (unattended tests only)")
+    ] = False,
 ) -> None:
-    """Stream GCODE to the rig at PORT, showing progress and the volume dispensed so far."""
+    """Stream GCODE to the rig at PORT, showing progress and the volume dispensed so far.
+
+    The protocol follows the program's dialect (``; liquifab:dialect``): the LiquiFab firmware (ok N, M790
+    recovery) or stock firmware (Marlin, Klipper: plain ok or ADVANCED_OK, resend, M400 confirmation).
+    Operator steps (``@pause`` lines of the marlin and klipper dialects) wait for Enter.
+    """
     from firmware_cfg import Sender, SenderError
 
     if not gcode.is_file():
@@ -72,6 +88,14 @@ def send(
                 volumes=f"polymer {mm3[0] / 1000.0:8.3f} ml  inflation {mm3[1] / 1000.0:8.3f} ml",
             )
 
+        def operator(text: str) -> None:
+            if yes:
+                progress.console.print(f"operator step (confirmed by --yes): {text}", highlight=False)
+                return
+            progress.stop()
+            typer.prompt(f"operator step: {text}. Press Enter when done", default="", show_default=False)
+            progress.start()
+
         sender = Sender(
             port,
             baud=baud,
@@ -84,6 +108,9 @@ def send(
             time_scale=time_scale,
             keepalive_s=keepalive_s,
             progress=update,
+            uv_watchdog_s=uv_watchdog_s,
+            confirm_execution=confirm,
+            operator=operator,
         )
         try:
             report = sender.send(text, resume=resume)
@@ -98,7 +125,8 @@ def send(
         f"{report.duration_s:.1f} s: polymer {report.dispensed_mm3[0] / 1000.0:.4f} ml "
         f"({report.dispensed_steps[0]} steps), inflation {report.dispensed_mm3[1] / 1000.0:.4f} ml "
         f"({report.dispensed_steps[1]} steps); resends {report.resends}, timeouts {report.timeouts}, "
-        f"reconnects {report.reconnects}, completed after reset {report.completed_by_m791}",
+        f"reconnects {report.reconnects}, completed after reset {report.completed_by_m791}, "
+        f"watchdog {report.watchdog_trips}, operator steps {report.operator_steps} ({report.protocol} protocol)",
         highlight=False,
     )
 
@@ -120,6 +148,12 @@ def simulate(
     ] = None,
     disconnect_at_line: Annotated[int | None, typer.Option(min=1, help="Disconnect while line N runs")] = None,
     reset_at_line: Annotated[int | None, typer.Option(min=1, help="Reset the firmware while line N runs")] = None,
+    hang_at_line: Annotated[
+        int | None, typer.Option(min=1, help="The firmware hangs half-way through line N (only M112 is heard)")
+    ] = None,
+    plain_ok: Annotated[
+        bool, typer.Option("--plain-ok", help="Answer a bare ok and forget the line counter on a reset (stock Marlin)")
+    ] = False,
     seed: Annotated[int, typer.Option(help="Seed of the fault generator")] = 0,
     log: Annotated[Path | None, typer.Option(help="Write the executed-line log and counters (JSON) on exit")] = None,
     duration_s: Annotated[
@@ -140,11 +174,13 @@ def simulate(
             delay_rate=(0.1 if delay_s > 0 else 0.0) if delay_rate is None else delay_rate,
             disconnect_at_line=disconnect_at_line,
             reset_at_line=reset_at_line,
+            hang_at_line=hang_at_line,
             seed=seed,
         )
     except ValueError as error:
         _fail(str(error))
-    rig = SimulatedRig(faults, time_scale=time_scale, keepalive_s=keepalive_s)
+    rig = SimulatedRig(faults, time_scale=time_scale, keepalive_s=keepalive_s,
+                       ok_format="plain" if plain_ok else "advanced")
     try:
         server = RigServer(rig, pty=pty, tcp_port=tcp or 0)
     except OSError as error:
@@ -167,9 +203,13 @@ def simulate(
         "dispensed_steps": [rig.dispensed[0], rig.dispensed[1]],
         "counters": rig.counters,
         "halted": rig.halted,
+        "uv_real_s": rig.uv_real_s,
+        "uv_exposure_s": rig.uv_exposure_s,
     }
     if log is not None:
-        log.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+        from firmware_cfg.report import write_atomic
+
+        write_atomic(log, (json.dumps(summary, indent=1) + "\n").encode("utf-8"))
     err_console.print(
         f"executed {len(summary['executed'])} lines; dispensed steps T0 {rig.dispensed[0]}, T1 {rig.dispensed[1]}; "
         f"faults {json.dumps({k: v for k, v in rig.counters.items() if v and k != 'received'})}",

@@ -9,6 +9,7 @@ wrong plan (a port moved onto the face against a cured brick, a part moved into 
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -66,6 +67,9 @@ def test_small_assembly_files_agree(small_assembly):
     placement = json.loads((small_assembly / b["fixator"] / "placement.json").read_text())
     assert all(part["face"] != "-x" for part in placement["parts"])
     assert placement["checks"]["ok"] and placement["checks"]["cured_checked"] >= 1
+    summary = (small_assembly / "habitat.md").read_text()
+    assert f"2 shared faces, {2 * math.pi * (25.0 ** 2 - 20.0 ** 2):.0f} mm² in all" in summary  # two 20/25 annuli
+    assert "| 2 | B |" in summary and "printed parts in all" in summary
 
 
 @pytest.mark.slow

@@ -26,6 +26,7 @@ from bricks.errors import LiquifabError
 
 if TYPE_CHECKING:
     from assembly.cache import SolutionCache
+    from firmware_cfg.program import ProcessProgram
     from fixators.model import Fixator
     from liquifab.planning import Habitat
     from liquifab.project import Project
@@ -71,7 +72,8 @@ class Context:
 
     The typed results of earlier stages: ``solutions`` (``{project brick name: SolveResult}`` in each brick's own
     frame) and ``solution_cache`` (one solve per canonical brick) from solve; ``habitat`` (placements and plan)
-    from plan; ``fixators`` (``{variant name: Fixator}`` in the variant's frame) from fixator.
+    from plan; ``fixators`` (``{variant name: Fixator}`` in the variant's frame) from fixator; ``program`` (the rig's
+process program, one step per plan step) from rig.
     """
 
     project: Project
@@ -83,6 +85,7 @@ class Context:
     solution_cache: SolutionCache | None = None
     habitat: Habitat | None = None
     fixators: dict[str, Fixator] = field(default_factory=dict)
+    program: ProcessProgram | None = None
 
 
 @dataclass(frozen=True)

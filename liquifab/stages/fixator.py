@@ -147,6 +147,18 @@ def _collisions(context: Context, canonical_specs: dict):
                            progress=lambda done, total: progress.update(task, completed=done))
 
 
+def part_world_transform(variant_to_world: list[list[float]], part) -> list[list[float]]:
+    """``world_transform`` of a part's files: its print pose (STL/3MF coordinates → variant frame,
+    ``part.print_to_frame``) followed by the step's variant → habitat motion.
+
+        >>> part_world_transform(world_transform((1, 0, 0), 80.0), fixator.part("ring_px0"))   # doctest: +SKIP
+    """
+    matrix = np.asarray(variant_to_world, float)
+    if part.print_to_frame is not None:
+        matrix = matrix @ np.asarray(part.print_to_frame, float)
+    return [[round(float(x), 6) + 0.0 for x in row] for row in matrix]
+
+
 def _placement(context: Context, step, collision) -> dict:
     from assembly.outputs import step_folder, world_transform
 
@@ -162,7 +174,7 @@ def _placement(context: Context, step, collision) -> dict:
         parts.append({"name": part.name, "file": f"fixators/{variant.name}/{part.name}.stl",
                       "file_3mf": f"fixators/{variant.name}/{part.name}.3mf", "role": part.role,
                       "face": to_brick.face(part.face).value, "ring": labels[part.ring] if part.ring else None,
-                      "world_transform": transform,
+                      "world_transform": part_world_transform(transform, part), "print_bed_face": part.bed_face,
                       "removal_direction": [int(c) for c in to_brick.apply(part.face.normal)]})
     return {"step": step.index, "brick": step.brick, "position": list(step.position), "size_mm": plan.size,
             "folder": step_folder(step, len(plan.steps)), "variant": variant.name,

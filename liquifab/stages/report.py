@@ -138,6 +138,13 @@ def run(context: Context) -> StageReport:
                 "pressure_per_mm", "inflation_volume_mm3", "thickness_min_mm", "thickness_max_mm", "thickness_mean_mm",
                 "closing_volume_mm3", "uniform_volume_mm3", "vertices", "faces", "iterations", "seconds")
         numbers.append((f"solution of {name}", {k: model.numbers[k] for k in keys if k in model.numbers}))
+    if context.habitat is not None and context.habitat.is_assembly:
+        from liquifab.habitat_summary import habitat_markdown
+
+        (out / "habitat.md").write_text(habitat_markdown(context), encoding="utf-8")
+        files.append("habitat.md")
+        pictures_note = "habitat.md: what the habitat takes to make (bricks, polymer, prints, rig hours, bonds)"
+        checks.append(Check("habitat", "make-it summary written", "pass", pictures_note))
     files.append("report.html")
     produced = sorted({str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} | set(files)
                       | {"project.toml", "summary.json", "summary.md"})

@@ -54,6 +54,9 @@ def run(context: Context) -> StageReport:
         steps.append(process_input(label, placement.spec, solution, step))
     try:
         paths = write_outputs(context.out_dir, rig, steps)
+        from firmware_cfg.program import plan_program
+
+        context.program = plan_program(rig, steps)
     except RigError as error:
         raise StageError(str(error)) from error
     summary = {"steps": len(steps), "polymer_volume_ml": round(sum(s.polymer_volume_mm3 for s in steps) / 1000.0, 3),
