@@ -128,3 +128,16 @@ def test_rig_program_command_writes_the_build_s_program(small_assembly, tmp_path
     assert run.returncode == 0, run.stderr[-3000:]
     assert (out / "rig.gcode").read_bytes() == (small_assembly / "rig.gcode").read_bytes()
     assert "; liquifab:ports" in (out / "rig.gcode").read_text()
+
+
+@pytest.mark.slow
+def test_habitat_3d_view_has_a_step_slider_and_draws(small_assembly, tmp_path):
+    from tests.test_report import _chromium, _viewer_status
+
+    page = (small_assembly / "report.html").read_text(encoding="utf-8")
+    assert 'id="viewer-step" min="1" max="3"' in page and '"step":3' in page
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("chromium is not installed (CI installs it: .ci/run)")
+    status, log = _viewer_status(browser, small_assembly / "report.html", tmp_path / "profile")
+    assert status.startswith("drew ") and int(status.split()[1]) > 3000 and "Uncaught" not in log, status

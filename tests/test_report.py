@@ -263,3 +263,52 @@ def test_fixator_picture_from_parts(tmp_path, built):
                                   model, tmp_path / "fixator.png")
     image = np.asarray(Image.open(path).convert("RGB"), float)
     assert image.std() > 10.0
+
+
+def _viewer_status(browser: str, page: Path, profile: Path) -> tuple[str, str]:
+    command = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync",
+               f"--user-data-dir={profile}", "--virtual-time-budget=20000", "--enable-logging=stderr", "--v=0",
+               "--dump-dom", page.as_uri()]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr[-2000:]
+    found = re.search(r'id="viewer-status">([^<]*)<', done.stdout)
+    return (found.group(1) if found else "no viewer"), done.stderr
+
+
+def _screenshot(browser: str, page: Path, profile: Path, out: Path) -> np.ndarray:
+    import matplotlib.image
+
+    command = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync",
+               f"--user-data-dir={profile}", "--virtual-time-budget=20000", "--window-size=1100,1300",
+               f"--screenshot={out}", page.as_uri()]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0 and out.is_file(), done.stderr[-2000:]
+    return matplotlib.image.imread(out)
+
+
+def test_report_3d_view_draws_in_headless_chromium(built, tmp_path):
+    """Issue 17 item 3: the page's own 3D view (no network, no library) draws the solved body: its status line
+    counts what it painted, no script error reaches the console, and the screenshot differs from the same page
+    with nothing to draw."""
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("chromium is not installed (CI installs it: .ci/run)")
+    page = built / "report.html"
+    status, log = _viewer_status(browser, page, tmp_path / "p1")
+    found = re.fullmatch(r"drew (\d+) triangles, (\d+) painted pixels", status)
+    assert found, status
+    assert int(found.group(1)) > 1000 and int(found.group(2)) > 20_000, status
+    assert "Uncaught" not in log
+    text = page.read_text(encoding="utf-8")
+    start = text.index('<script type="application/json" id="viewer-data">')
+    end = text.index("</script>", start)
+    empty = tmp_path / "empty.html"
+    empty.write_text(text[:start] + '<script type="application/json" id="viewer-data">{"layers":[],"steps":1}'
+                     + text[end:], encoding="utf-8")
+    status, _ = _viewer_status(browser, empty, tmp_path / "p2")
+    assert status == "drew 0 triangles, 0 painted pixels", status
+    drawn = _screenshot(browser, page, tmp_path / "p3", tmp_path / "drawn.png")
+    blank = _screenshot(browser, empty, tmp_path / "p4", tmp_path / "blank.png")
+    assert drawn.shape == blank.shape and np.mean(np.any(np.abs(drawn - blank) > 0.1, axis=-1)) > 0.05

@@ -99,10 +99,12 @@ def _verdict_class(verdict: str) -> str:
 
 def report_html(*, title: str, subtitle: str, stages: Sequence[tuple[str, str, str, Mapping[str, object]]],
                 checks: Sequence[Check], pictures: Sequence[Picture], files: Sequence[str],
-                glb: tuple[str, Path] | None = None, numbers: Sequence[tuple[str, Mapping[str, object]]] = ()) -> str:
+                glb: tuple[str, Path] | None = None, numbers: Sequence[tuple[str, Mapping[str, object]]] = (),
+                viewer: str | None = None) -> str:
     """The page. ``stages``: ``(name, status, message, summary numbers)``; ``numbers``: extra tables
     ``(heading, {key: value})``; ``files``: every file of the output folder (relative links);
-    ``glb``: ``(relative href, path)`` of the liquid body (linked and embedded for download)."""
+    ``glb``: ``(relative href, path)`` of the liquid body (linked and embedded for download); ``viewer``: the
+    interactive 3D view section (:func:`liquifab.report.viewer.viewer_section`), shown after the verdict."""
     out = ["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
            '<meta name="viewport" content="width=device-width, initial-scale=1">',
            f"<title>{_esc(title)}</title>", f"<style>{_CSS}</style>", "</head>", "<body>",
@@ -114,6 +116,8 @@ def report_html(*, title: str, subtitle: str, stages: Sequence[tuple[str, str, s
             f'<p class="{verdict}">{"FAILED" if failed else "ALL CHECKS PASSED"}: {passed} passed, {len(failed)} failed, '
             f'{sum(1 for c in checks if c.verdict == "not checked")} not checked.</p>',
             '<p class="info">page check: <span id="render-status">script did not run</span></p>', "</section>"]
+    if viewer:
+        out.append(viewer)
     out += ['<section id="checks">', "<h2>Checks</h2>",
             "<table><tr><th>subject</th><th>check</th><th>verdict</th><th>detail</th></tr>"]
     for c in checks:

@@ -149,15 +149,70 @@ def run(context: Context) -> StageReport:
     produced = sorted({str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} | set(files)
                       | {"project.toml", "summary.json", "summary.md"})
     source = getattr(project, "source", "project")
+    viewer = _viewer(context, distinct[0])
     page = report_html(title=f"LiquiFab report: {Path(str(source)).name}",
                        subtitle=f"{len(project.bricks)} brick(s); stages: {', '.join(context.reports) or 'none'}",
-                       stages=stages, checks=checks, pictures=pictures, files=produced, glb=glb, numbers=numbers)
+                       stages=stages, checks=checks, pictures=pictures, files=produced, glb=glb, numbers=numbers,
+                       viewer=viewer)
     (out / "report.html").write_text(page, encoding="utf-8")
     failed = [c for c in checks if c.verdict == "fail"]
     seconds = time.perf_counter() - started
     summary = {"pictures": len(pictures), "checks passed": sum(1 for c in checks if c.verdict == "pass"),
                "checks failed": len(failed), "render time (s)": round(seconds, 2) if math.isfinite(seconds) else None}
     return StageReport(files=tuple(files), summary=summary)
+
+
+def _body_layer(name: str, group: str, solution, rotation=None, offset=None, step: int = 0, span=None) -> dict:
+    """A liquid body for the 3D view: reduced (its volume kept), coloured by wall thickness (nearest solved vertex)."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from fixators.brep import reduced_mesh
+    from liquifab.report.viewer import VIEWER_TRIANGLES_PER_BODY, mesh_layer, thickness_colours
+
+    V, F = reduced_mesh(solution.vertices, solution.liquid_faces, max_triangles=VIEWER_TRIANGLES_PER_BODY)
+    thickness = solution.vertex_thickness
+    colours = None
+    if thickness is not None:
+        _, nearest = cKDTree(np.asarray(solution.vertices)).query(V)
+        colours = thickness_colours(np.asarray(thickness)[nearest], *(span or (None, None)))
+    if rotation is not None:
+        V = V @ np.asarray(rotation, float).T
+    if offset is not None:
+        V = V + np.asarray(offset, float)
+    return mesh_layer(name, group, V, F, colours, step=step)
+
+
+def _viewer(context: Context, first) -> str | None:
+    """The interactive view: the liquid body and its fixator parts (a lone brick), or the habitat growing step by
+    step (an assembly, with a step slider)."""
+    import numpy as np
+
+    from liquifab.report.viewer import mesh_layer, viewer_section
+
+    habitat = context.habitat
+    if habitat is not None and habitat.is_assembly and context.solution_cache is not None:
+        cache, plan = context.solution_cache, habitat.plan
+        solutions = {p.name: cache.get(p.spec) for p in habitat.placements}
+        known = [np.nanmin(s.vertex_thickness) for s in solutions.values() if s.vertex_thickness is not None]
+        tops = [np.nanmax(s.vertex_thickness) for s in solutions.values() if s.vertex_thickness is not None]
+        span = (min(known), max(tops)) if known else None
+        layers = [_body_layer(f"step {s.index}: {s.brick}", "habitat", solutions[s.brick],
+                              offset=np.asarray(s.position, float) * plan.size, step=s.index, span=span)
+                  for s in plan.steps]
+        return viewer_section(layers, steps=len(plan.steps), caption=f"The habitat's {len(layers)} cured shells, coloured "
+                              "by wall thickness; the slider shows it as it grows, step by step.")
+    solution = context.solutions.get(first.name)
+    if solution is None:
+        return None
+    layers = [_body_layer("liquid body", "liquid body", solution)]
+    for fixator in context.fixators.values():
+        for part in fixator.printed_parts:
+            group = "fixator " + part.role.split(" ")[0] + "s"
+            rgb = np.tile((np.asarray(part.color) * 255).round().astype(np.uint8), (len(part.mesh.vertices), 1))
+            layers.append(mesh_layer(part.name, group, part.mesh.vertices, part.mesh.faces, rgb))
+    return viewer_section(layers, steps=1, caption="The liquid body coloured by wall thickness"
+                          + (", with its fixator; tick a group off to see inside." if len(layers) > 1 else "."))
 
 
 STAGE = Stage(name="report", help=STAGE_HELP.get("report", "Render pictures and write the self-contained report.html."),
