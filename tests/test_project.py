@@ -106,7 +106,8 @@ def test_brick_table_may_name_and_place_its_brick():
 PROJECT_RULES = [
     ("", "brick: required: a [brick] table or [[bricks]] tables (the project describes no brick)"),
     ("# only a comment\n", "brick: required: a [brick] table or [[bricks]] tables (the project describes no brick)"),
-    (REFERENCE_TOML.replace("[brick]\n", "[brick]\ncolour = 1\n"), "brick.colour: unknown key (allowed: edge_margin, model, name, position, rings, size, volume)"),
+    (REFERENCE_TOML.replace("[brick]\n", "[brick]\ncolour = 1\n"), "brick.colour: unknown key (allowed: edge_margin, model, name, position, rings, size, "
+     "volume)"),
     (REFERENCE_TOML + "colour = 1\n", "brick.rings[0].colour: unknown key (allowed: center, face, r, r_in, r_out)"),
     ("extras = 1\n" + REFERENCE_TOML, "extras: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)"),
     ('"odd key" = 1\n' + REFERENCE_TOML,
@@ -149,7 +150,8 @@ PROJECT_RULES = [
     (REFERENCE_TOML + "[solver]\nlevels = 2\n", "solver.levels: applies to generic solver problems (solver.solve), not to "
                                                 "bricks: a brick's levels run from its coarse edge down to edge_length_mm, "
                                                 "halving (set edge_length_mm)"),
-    (REFERENCE_TOML + "[solver]\nspeed = 1\n", "solver.speed: unknown key (allowed: edge_length_mm, levels, max_iterations, tolerance, volume_tolerance)"),
+    (REFERENCE_TOML + "[solver]\nspeed = 1\n", "solver.speed: unknown key (allowed: edge_length_mm, levels, max_iterations, "
+     "tolerance, volume_tolerance)"),
     ("solver = 3\n" + REFERENCE_TOML, "solver: must be a table (got an integer)"),
     ("[brick\n", "line 1, column 7: TOML syntax error: Expected ']' at the end of a table declaration"),
     ("a = [1,", "end of file: TOML syntax error: Invalid value"),
