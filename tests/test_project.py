@@ -106,8 +106,8 @@ def test_brick_table_may_name_and_place_its_brick():
 PROJECT_RULES = [
     ("", "brick: required: a [brick] table or [[bricks]] tables (the project describes no brick)"),
     ("# only a comment\n", "brick: required: a [brick] table or [[bricks]] tables (the project describes no brick)"),
-    (REFERENCE_TOML.replace("[brick]\n", "[brick]\ncolour = 1\n"), "brick.colour: unknown key (allowed: edge_margin, model, name, position, rings, size, "
-     "volume)"),
+    (REFERENCE_TOML.replace("[brick]\n", "[brick]\ncolour = 1\n"),
+     "brick.colour: unknown key (allowed: edge_margin, model, name, position, rings, size, volume)"),
     (REFERENCE_TOML + "colour = 1\n", "brick.rings[0].colour: unknown key (allowed: center, face, r, r_in, r_out)"),
     ("extras = 1\n" + REFERENCE_TOML, "extras: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)"),
     ('"odd key" = 1\n' + REFERENCE_TOML,
