@@ -51,10 +51,12 @@ def main(console) -> None:
         ratio = f"{seconds / TARGET_SECONDS:.3f}" if n == 10 else "–"
         table.add_row(f"plan {n}×{n}×{n}", str(len(placements)), f"{seconds:.3f} s", target, ratio,
                       f"{plan.fixator_variants} fixator variants; ports ok: {validated}")
-    shell = assembly.hollow_shell(ref, 10, 10, 10)
+    # a closed room is refused (its last brick would hold a ring towards the cavity); with a hatch in the roof it plans
+    shell = [p for p in assembly.hollow_shell(ref, 10, 10, 10) if p.position != (5, 5, 9)]
     start = time.perf_counter()
     assembly.plan(shell)
-    table.add_row("plan hollow shell 10³", str(len(shell)), f"{time.perf_counter() - start:.3f} s", "growth", "–", "")
+    table.add_row("plan hollow shell 10³ with a roof hatch", str(len(shell)), f"{time.perf_counter() - start:.3f} s",
+                  "growth", "–", "")
 
     # solves for a 10×10×10 grid of one brick type (and of one asymmetric type in three rotations)
     for label, types in (("one type", [ref]),
