@@ -1,58 +1,247 @@
-"""Streaming throughput (lines per second) of the sender through the simulated rig.
+"""Streaming throughput of ``liquifab rig send`` (the CLI path: journal with fsync, progress bar) on a pty.
 
-A pseudo-terminal is the measured transport (what a USB serial rig looks like to the host); a TCP socket on
-127.0.0.1 is the reference in the same run. Commands are instant (no dwell), so the numbers measure the
-protocol: one numbered, checksummed line in flight, ``ok N<n>`` per line, a journal fsync per line.
+The responder runs in its own process, as a rig is its own device, behind a pseudo-terminal: for the link rows a
+fast responder (:func:`serve_fast`: one select loop that answers ``ok N<n>`` and the M110 / M790 handshake, nothing
+else), for the others the full simulated rig (``liquifab rig simulate --pty``, instant commands). A pty has
+no baud rate, so for the link figures the transport paces every byte at 10 bit times of 115 200 baud (8N1) both
+ways, like a UART. With one line in flight the link limit is the time the exchanged bytes need on the wire
+(host to rig and back, one after the other): ``ratio to link`` = that time / the measured time. The reference,
+measured in the same run on the same transport, is a bare loop (write the numbered line, read to its ok: no
+journal, no progress, no checks): ``ratio to reference`` = CLI lines/s / reference lines/s. The program is the
+reference brick's step body repeated (waits instant), so line lengths are those of real programs.
+
+Last rows: 2 000 and 20 000 lines without pacing, the time per line of each (linear time: equal).
 """
 
 from __future__ import annotations
 
+import json
+import signal
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
+import serial
 from rich.console import Console
 from rich.table import Table
+from typer.testing import CliRunner
 
-from firmware_cfg import Faults, RigServer, Sender, SimulatedRig
+from firmware_cfg import BrickProcessInput, RigConfig, plan_program, program_gcode
+from firmware_cfg.protocol import numbered, parse_program
+from liquifab.rig_cli import app
 
-LINES = 2000
+BAUD = 115_200
+LINK_LINES = 4000
+LINEAR = (2000, 20_000)
+TARGET_LINK_RATIO = 0.90  # issue 14: at least 90 % of the 115 200 baud link limit
+REFERENCE = BrickProcessInput("reference brick", 60000.0, 80000.0, 8.0, 45.0,
+                              ("+x#0", "-x#0", "+y#0", "-y#0", "+z#0", "-z#0"))
 
 
-def _program(lines: int) -> str:
-    out = ["; liquifab:pump T0 label=polymer steps_per_mm=1600.0000 area_mm2=660.5199",
-           "M92 T0 E1600.0000", "M83", "T0"]
-    while len(out) < lines + 1:
-        out += ["M42 P8 S0", "G1 E0.00125 F6000.00"]  # two steps of plunger per move, instant at this feed
-    return "\n".join(out[: lines + 1]) + "\n"
+def program(dialect: str, lines: int) -> str:
+    """Header and settings (no soft limits: the repeated body would run past the stroke), then step bodies."""
+    text = program_gcode(plan_program(RigConfig.model_validate({"firmware": {"dialect": dialect}}), [REFERENCE]))
+    all_lines = [line for line in text.splitlines() if not line.startswith("M771")]
+    start = next(i for i, line in enumerate(all_lines) if line.startswith("; ==== step"))
+    head, body = all_lines[:start], all_lines[start:]
+    out = list(head)
+    count = sum(1 for line in head if line.split(";")[0].strip())
+    while count < lines:
+        for line in body:
+            if count >= lines:
+                break
+            out.append(line)
+            if line.split(";")[0].strip() and not line.startswith("@"):
+                count += 1
+    return "\n".join(out) + "\n"
 
 
-def _measure(pty: bool, fsync: bool, faults: Faults, text: str) -> tuple[float, int, float]:
-    rig = SimulatedRig(faults, time_scale=0.0, keepalive_s=0.05)
-    with tempfile.TemporaryDirectory() as tmp, RigServer(rig, pty=pty) as server:
-        sender = Sender(server.url, journal=Path(tmp) / "bench.journal", fsync=fsync, timeout_s=0.2,
-                        long_timeout_s=0.2, time_scale=0.0, keepalive_s=0.05, reconnect_delay_s=0.02)
-        report = sender.send(text)
-    assert rig.executed == {n: 1 for n in range(1, report.lines_total + 1)}
-    return report.lines_per_s, len(report.acknowledged), report.duration_s
+def serve_fast(baud: int) -> None:
+    """The fast responder: prints its pty path, then answers until stdin closes; each byte paced at ``baud``."""
+    import os
+    import select
+    import tty
+
+    from firmware_cfg.protocol import RigState, checksum, format_state
+
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    print(os.ttyname(slave), flush=True)
+    byte_s = 10.0 / baud if baud else 0.0
+    last, buffer, in_free, out_free = 0, b"", 0.0, 0.0
+    outbox: list[tuple[float, bytes]] = []  # (due time, bytes), in order
+    counted = [0, 0]
+    while True:
+        timeout = max(0.0, outbox[0][0] - time.monotonic()) if outbox else 0.5
+        ready, _, _ = select.select([master, sys.stdin], [], [], timeout)
+        now = time.monotonic()
+        if sys.stdin in ready and not sys.stdin.readline():
+            print(json.dumps({"bytes": counted, "last": last}), flush=True)
+            return
+        if master in ready:
+            buffer += os.read(master, 4096)
+            while b"\n" in buffer:
+                line, buffer = buffer.split(b"\n", 1)
+                counted[0] += len(line) + 1
+                in_free = max(in_free, now) + (len(line) + 1) * byte_s
+                body = line.rsplit(b"*", 1)[0]
+                text = body.decode("ascii", "replace")
+                reply = []
+                if text.startswith("N"):
+                    number, _, command = text.partition(" ")
+                    n = int(number[1:])
+                    if b"*" in line and int(line.rsplit(b"*", 1)[1]) == checksum(body) and (
+                            n == last + 1 or command.startswith("M110")):
+                        last = int(command.split("N")[1]) if command.startswith("M110") else n
+                    reply.append(f"ok N{last}")
+                elif text.startswith("M790"):
+                    query = int(text.split("Q")[1])
+                    reply += [format_state(RigState(last, 0, 0, (0, 0), (0, 0), False, "00000000", query)),
+                              f"ok N{last}"]
+                else:
+                    if text.startswith("M110"):
+                        last = int(text.split("N")[1])
+                    reply.append(f"ok N{last}")
+                for item in reply:
+                    data = (item + "\n").encode("ascii")
+                    out_free = max(out_free, in_free) + len(data) * byte_s
+                    outbox.append((out_free, data))
+        while outbox and outbox[0][0] <= time.monotonic():
+            counted[1] += len(outbox[0][1])
+            os.write(master, outbox.pop(0)[1])
+
+
+class _Fast:
+    """:func:`serve_fast` in a subprocess."""
+
+    def __init__(self, baud: int) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", f"import bench.bench_firmware as b; b.serve_fast({baud})"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=str(Path(__file__).resolve().parent.parent))
+        self.url = self.proc.stdout.readline().strip()
+
+    def stop(self) -> dict:
+        self.proc.stdin.close()
+        log = json.loads(self.proc.stdout.readline())
+        self.proc.wait(timeout=30)
+        return log
+
+
+class _Responder:
+    """``liquifab rig simulate --pty`` in a subprocess; ``stop()`` returns its log (executed lines, bytes)."""
+
+    def __init__(self, tmp: Path, baud: int | None, plain_ok: bool) -> None:
+        self.log = tmp / "sim.json"
+        args = [sys.executable, "-c", "from liquifab.rig_cli import app; app()", "simulate", "--pty",
+                "--time-scale", "0", "--keepalive-s", "1", "--log", str(self.log)]
+        args += ["--baud", str(baud)] if baud else []
+        args += ["--plain-ok"] if plain_ok else []
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        self.url = self.proc.stdout.readline().strip()
+
+    def stop(self) -> dict:
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(timeout=30)
+        return json.loads(self.log.read_text())
+
+
+def _check(log: dict, total: int) -> int:
+    assert [n for n, _ in log["executed"]] == list(range(1, total + 1)), "not every line ran exactly once"
+    return sum(log["bytes"])
+
+
+def _cli(dialect: str, lines: int, baud: int | None, fast: bool = False) -> dict:
+    text = program(dialect, lines)
+    total = parse_program(text).total
+    with tempfile.TemporaryDirectory() as tmp:
+        responder = _Fast(baud or 0) if fast else _Responder(Path(tmp), baud, plain_ok=dialect != "liquifab")
+        path = Path(tmp) / "rig.gcode"
+        path.write_text(text)
+        try:
+            start = time.perf_counter()
+            result = CliRunner().invoke(app, ["send", responder.url, str(path), "--time-scale", "0",
+                                              "--timeout-s", "2", "--yes"])
+            seconds = time.perf_counter() - start
+        finally:
+            log = responder.stop()
+        journal = (Path(tmp) / "rig.gcode.journal").read_text().count("ack ")
+    assert result.exit_code == 0, result.output
+    assert journal == total
+    sent = sum(len(numbered(n, c)) for n, c in enumerate(parse_program(text).commands, start=1))
+    if fast:
+        assert log["last"] == total
+        return {"lines": total, "seconds": seconds, "bytes": sum(log["bytes"]), "program_bytes": sent}
+    return {"lines": total, "seconds": seconds, "bytes": _check(log, total), "program_bytes": sent}
+
+
+def _reference(dialect: str, lines: int, baud: int | None) -> dict:
+    commands = parse_program(program(dialect, lines)).commands
+    with tempfile.TemporaryDirectory():
+        responder = _Fast(baud or 0)
+        try:
+            port = serial.serial_for_url(responder.url, baudrate=BAUD, timeout=1.0)
+            time.sleep(0.2)
+            port.reset_input_buffer()
+            start = time.perf_counter()
+            for n, command in enumerate(commands, start=1):
+                port.write(numbered(n, command))
+                while not port.readline().startswith(b"ok"):
+                    pass
+            seconds = time.perf_counter() - start
+            port.close()
+        finally:
+            log = responder.stop()
+    assert log["last"] == len(commands)
+    sent = sum(len(numbered(n, c)) for n, c in enumerate(commands, start=1))
+    return {"lines": len(commands), "seconds": seconds, "bytes": sum(log["bytes"]), "program_bytes": sent}
 
 
 def main(console: Console) -> None:
-    text = _program(LINES)
-    table = Table(title=f"Rig streaming throughput ({LINES} lines through the simulator)")
-    for column in ("transport", "journal", "faults", "lines", "time (s)", "lines/s"):
-        table.add_column(column, justify="right" if column in ("lines", "time (s)", "lines/s") else "left")
-    cases = [
-        ("pty", True, "fsync", Faults(), text),
-        ("pty", False, "no fsync", Faults(), text),
-        ("tcp (reference)", True, "fsync", Faults(), text),
-        ("tcp (reference)", False, "no fsync", Faults(), text),
-        ("pty", False, "no fsync", Faults(corrupt_rate=0.01, seed=1), _program(LINES // 4)),
-    ]
-    for name, fsync, journal, faults, program in cases:
-        rate, lines, seconds = _measure(name == "pty", fsync, faults, program)
-        label = "none" if faults == Faults() else "1% corrupt (0.2 s timeout)"
-        table.add_row(name, journal, label, str(lines), f"{seconds:.2f}", f"{rate:,.0f}")
+    link_bytes_s = BAUD / 10.0  # 8N1: 11 520 bytes/s each way
+    table = Table(title="liquifab rig send throughput on a pty (journal fsync + progress on in every CLI row)")
+    for column in ("case", "lines", "time (s)", "lines/s", "program bytes/s", "ratio to link", "ratio to reference"):
+        table.add_column(column, justify="left" if column == "case" else "right")
+
+    def row(label, run, ref, link):
+        rate = run["lines"] / run["seconds"]
+        table.add_row(label, str(run["lines"]), f"{run['seconds']:.2f}", f"{rate:,.0f}",
+                      f"{run['program_bytes'] / run['seconds']:,.0f}", f"{link:.3f}",
+                      f"{rate / (ref['lines'] / ref['seconds']):.3f}")
+        return link
+
+    # 1. the sender's capacity: an unpaced pty, program bytes per second against what 115 200 baud carries
+    ref = _reference("liquifab", LINK_LINES, None)
+    row("reference loop, fast responder, unpaced", ref, ref, ref["program_bytes"] / ref["seconds"] / link_bytes_s)
+    capacity = {}
+    for dialect, label, fast in (("liquifab", "CLI, liquifab, fast responder, unpaced", True),
+                                 ("liquifab", "CLI, liquifab, simulated rig, unpaced", False),
+                                 ("marlin", "CLI, marlin (plain ok, M400 confirm), simulated rig, unpaced", False)):
+        run = _cli(dialect, LINK_LINES, None, fast)
+        capacity[label] = row(label, run, ref, run["program_bytes"] / run["seconds"] / link_bytes_s)
+    # 2. an emulated 115 200 baud wire (every byte paced both ways): the exchanged bytes' wire time / elapsed
+    ref_paced = _reference("liquifab", LINK_LINES, BAUD)
+    row(f"reference loop, fast responder, paced {BAUD}", ref_paced, ref_paced,
+        ref_paced["bytes"] * 10.0 / BAUD / ref_paced["seconds"])
+    run = _cli("liquifab", LINK_LINES, BAUD, True)
+    paced = row(f"CLI, liquifab, fast responder, paced {BAUD}", run, ref_paced, run["bytes"] * 10.0 / BAUD / run["seconds"])
+    # 3. linear time: the time per line of a long program over a short one
+    per_line = {}
+    for lines in LINEAR:
+        run = _cli("liquifab", lines, None, True)
+        per_line[lines] = run["seconds"] / run["lines"]
+        row(f"CLI, liquifab, fast responder, unpaced, {lines} lines", run, ref,
+            run["program_bytes"] / run["seconds"] / link_bytes_s)
     console.print(table)
+    best = capacity["CLI, liquifab, fast responder, unpaced"]
+    verdict = "meets" if best >= TARGET_LINK_RATIO else "MISSES"
+    console.print(
+        f"CLI path (fast responder, unpaced pty): {best:.0%} of what a {BAUD} baud link carries ({verdict} the "
+        f"{TARGET_LINK_RATIO:.0%} target); on the paced wire {paced:.0%} of the wire time (the bare loop: "
+        f"{ref_paced['bytes'] * 10.0 / BAUD / ref_paced['seconds']:.0%}); {LINEAR[1]} lines cost "
+        f"{per_line[LINEAR[1]] / per_line[LINEAR[0]]:.2f}x the time per line of {LINEAR[0]}.")
 
 
 if __name__ == "__main__":

@@ -31,11 +31,10 @@ TOLERANCE = 1e-4
 TARGET_EXPONENT = 1.5
 TARGET_MEMORY_GB = 2.0
 BRICK_LEVELS = 4  # levels 0..3: 2940, 11760, 47040, 188160 triangles
-CATENOID_AREA = 5.991797   # reference/benchmarks.md, h = 1, R = 1
-BRIDGE_AREA, BRIDGE_DP = 13.931751, 1.168541
-EVOLVER_BRICK = dict(coarse_iterations=1000, tiny_edge=0.8, hessian_normal=True, cycles=2, pressure_tolerance=1e-8)
-"""Evolver's brick schedule, as in tests/test_solver_vs_evolver.py: every level converged (normal-only Newton,
-two relaxation cycles), so its time is that of a converged answer, not of a stalled one."""
+EVOLVER_TIMEOUT_S = 1200
+"""One Evolver run of the bench (the reference brick at three levels: ~35 s of CPU, more on a loaded machine)."""
+BRICK_CASES = ("brick", "asymmetric")
+"""Cases that Evolver solves with ``solver.testing.EVOLVER_BRICK_SCHEDULE`` (the others with its defaults)."""
 
 
 def _problem(case: str):
@@ -78,10 +77,10 @@ def _child(case: str, engine: str, levels: int | None) -> dict:
                    converged=result.converged, reason=result.reason,
                    levels=[{k: v for k, v in lv.items()} for lv in result.levels])
     else:
-        from solver.evolver import run_evolver
+        from solver.testing import EVOLVER_BRICK_SCHEDULE, evolver_levels
 
-        extra = EVOLVER_BRICK if case in ("brick", "asymmetric") else {}
-        result = run_evolver(problem, refine_levels=levels - 1, timeout_s=1200, **extra)
+        schedule = EVOLVER_BRICK_SCHEDULE if case in BRICK_CASES else None
+        result = evolver_levels(problem, levels, schedule=schedule, timeout_s=EVOLVER_TIMEOUT_S)
         out = dict(seconds=result.seconds, area=result.area, H=result.mean_curvature, converged=result.converged,
                    reason=result.reason, levels=[dict(lv) for lv in result.levels])
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -97,32 +96,42 @@ def _run(case: str, engine: str, levels: int | None = None) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _extrapolate(values):
-    from solver.solve import _extrapolate as extrapolate
-
-    return extrapolate(values)
-
-
 def _fmt(x, spec=".6g"):
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
-def main(console: Console) -> None:
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
-    from solver.evolver import available
+def _best(case: str, ours: dict) -> tuple[float | None, float | None, str]:
+    """The best estimate of (area, H) for table (a): closed form where there is one, else our 4-level run."""
+    from solver.testing import BRIDGE_AREA, BRIDGE_DP, CATENOID_H1_AREA
 
-    have_evolver = available()
-    jobs = [("brick", BRICK_LEVELS), ("asymmetric", None), ("catenoid", None), ("bridge", None)]
-    results: dict = {}
-    started = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        for case, levels in jobs:  # ours and Evolver's runs of one problem side by side
-            f_ours = pool.submit(_run, case, "ours", levels)
-            f_ev = pool.submit(_run, case, "evolver", 3) if have_evolver else None
-            results[case] = (f_ours.result(), f_ev.result() if f_ev else None)
+    if case == "catenoid":
+        return CATENOID_H1_AREA, 0.0, "closed form"
+    if case == "bridge":
+        return BRIDGE_AREA, BRIDGE_DP / 2, "closed form"
+    if len(ours["levels"]) > 3:
+        return ours["area"], ours["H"], "ours, levels 2-3"
+    return None, None, "finer of the two"
 
-    # ---- (a)
+
+def _rows(case: str, ours: dict, ev: dict | None, table: Table) -> list[tuple]:
+    """(solver, area, H, est. error, vertices, seconds) of ours and Evolver's three levels, extrapolated."""
+    from solver.testing import extrapolate_levels
+
+    lv = ours["levels"][:3]
+    area3, err3 = extrapolate_levels(lv, "area")
+    H3 = 0.5 * extrapolate_levels(lv, "multiplier")[0]
+    rows = [("ours", area3, H3, err3 / abs(area3), lv[-1]["vertices"], sum(r["seconds"] for r in lv))]
+    if ev and "error" not in ev:
+        evl = ev["levels"]
+        ev_area, ev_err = extrapolate_levels(evl, "area")
+        ev_H = 0.5 * extrapolate_levels(evl, "pressure")[0] if evl[0]["pressure"] else 0.0
+        rows.append(("Evolver", ev_area, ev_H, ev_err / abs(ev_area), evl[-1]["vertices"], ev["seconds"]))
+    elif ev:
+        table.add_row(case, "Evolver", f"[red]failed: {ev['error']}")
+    return rows
+
+
+def _table_a(console: Console, jobs: list, results: dict) -> None:
     table = Table(title=f"(a) ours vs Surface Evolver, same Problem, 3 levels each (tolerance {TOLERANCE:g})")
     for col in ("problem", "solver", "area", "H", "area err vs best", "H err vs best", "est. area err", "vertices",
                 "wall s", "ours/Evolver time"):
@@ -132,30 +141,12 @@ def main(console: Console) -> None:
         if "error" in ours:
             table.add_row(case, "ours", f"[red]failed: {ours['error']}")
             continue
-        lv = ours["levels"][:3]
-        area3, err3 = _extrapolate([r["area"] for r in lv])
-        H3 = 0.5 * _extrapolate([r["multiplier"] for r in lv])[0]
-        t3 = sum(r["seconds"] for r in lv)
-        if case == "catenoid":
-            best_area, best_H, best_note = CATENOID_AREA, 0.0, "closed form"
-        elif case == "bridge":
-            best_area, best_H, best_note = BRIDGE_AREA, BRIDGE_DP / 2, "closed form"
-        elif len(ours["levels"]) > 3:
-            best_area, best_H, best_note = ours["area"], ours["H"], "ours, levels 2-3"
-        else:
-            best_area, best_H = None, None
-            best_note = "finer of the two"
-        rows = [("ours", area3, H3, err3 / abs(area3), lv[-1]["vertices"], t3)]
-        if ev and "error" not in ev:
-            evl = ev["levels"]
-            ev_area, ev_err = _extrapolate([r["area"] for r in evl])
-            ev_H = 0.5 * _extrapolate([r["pressure"] for r in evl])[0] if evl[0]["pressure"] else 0.0
-            rows.append(("Evolver", ev_area, ev_H, ev_err / abs(ev_area), evl[-1]["vertices"], ev["seconds"]))
-        elif ev:
-            table.add_row(case, "Evolver", f"[red]failed: {ev['error']}")
+        best_area, best_H, best_note = _best(case, ours)
+        rows = _rows(case, ours, ev, table)
         if best_area is None:  # no closed form, no finer run: the one with the smaller error estimate
             best = min(rows, key=lambda r: r[3])
             best_area, best_H, best_note = best[1], best[2], f"{best[0]} extrapolated"
+        t3 = rows[0][5]
         for name, area, H, est, nv, secs in rows:
             ratio = f"{t3 / rows[1][5]:.2f}" if name == "ours" and len(rows) > 1 else ""
             h_err = abs(H - best_H) / abs(best_H) if best_H else abs(H - best_H)
@@ -164,11 +155,11 @@ def main(console: Console) -> None:
                           f"{est:.1e}", str(nv), f"{secs:.1f}", ratio)
         table.add_row("", f"[dim]best: {best_note}", f"[dim]{best_area:.6f}", f"[dim]{best_H:.6g}", "", "", "", "", "", "")
     console.print(table)
-    console.print("[dim]est. area err: |A3 - A3'| (difference of the last two extrapolations, solver.solve._extrapolate) / A; "
-                  "the ratio is ours' wall time over Evolver's process wall time (run concurrently on the same machine).")
+    console.print("[dim]est. area err: |A3 - A3'| (difference of the last two extrapolations, solver.richardson.extrapolate) "
+                  "/ A; the ratio is ours' wall time over Evolver's process wall time (run concurrently on the same machine).")
 
-    # ---- (b)
-    ours = results["brick"][0]
+
+def _table_b(console: Console, ours: dict, started: float) -> None:
     if "error" in ours:
         console.print(f"[red](b) failed: {ours['error']}")
         return
@@ -192,6 +183,24 @@ def main(console: Console) -> None:
                   f"ratio {mem_gb / TARGET_MEMORY_GB:.2f}")
     console.print(f"total solve time {ours['seconds']:.1f} s; bench wall time {time.perf_counter() - started:.0f} s "
                   f"(target 600 s: ratio {(time.perf_counter() - started) / 600:.2f})")
+
+
+def main(console: Console) -> None:
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    from solver.evolver import available
+
+    have_evolver = available()
+    jobs = [("brick", BRICK_LEVELS), ("asymmetric", None), ("catenoid", None), ("bridge", None)]
+    results: dict = {}
+    started = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for case, levels in jobs:  # ours and Evolver's runs of one problem side by side
+            f_ours = pool.submit(_run, case, "ours", levels)
+            f_ev = pool.submit(_run, case, "evolver", 3) if have_evolver else None
+            results[case] = (f_ours.result(), f_ev.result() if f_ev else None)
+    _table_a(console, jobs, results)
+    _table_b(console, results["brick"][0], started)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,10 @@ See firmware_cfg/README.md for the ``[rig]`` table, the G-code dialect, the host
 """
 
 from .config import (
+    DIALECTS,
     PRESETS,
     CoolingConfig,
+    FirmwareConfig,
     InflationConfig,
     PolymerConfig,
     ProcessConfig,
@@ -38,7 +40,7 @@ from .simulator import Faults, RigServer, SimulatedRig
 from .tank import TankMix, solution_density, tank_mix
 
 __all__ = [
-    "PRESETS", "CoolingConfig", "InflationConfig", "PolymerConfig", "ProcessConfig", "PumpConfig",
+    "DIALECTS", "PRESETS", "CoolingConfig", "FirmwareConfig", "InflationConfig", "PolymerConfig", "ProcessConfig", "PumpConfig",
     "PunctureConfig", "RigConfig", "SerialConfig", "TankConfig", "UVConfig", "load_preset", "load_rig",
     "preset_table", "validation_messages", "RigError", "SenderError", "BrickProcessInput", "Command",
     "CurePlan", "DispensePlan", "ProcessProgram", "StepPlan", "plan_program", "program_gcode", "OUTPUT_NAMES",

@@ -104,7 +104,14 @@ class PumpConfig(_Section):
         "content; if false, such a volume is refused.",
     )
     refill_valve_pin: int = Field(
-        8, ge=0, le=255, description="Controller pin (M42 P) of the 3-way valve: 255 = reservoir, 0 = outlet."
+        40,
+        ge=0,
+        le=255,
+        description="Controller pin (M42 P, Arduino number) of the 3-way valve, written S255 = reservoir, S0 = outlet; "
+        "for the marlin dialect not a pin RAMPS 1.4 uses for heaters, fan, steppers, endstops or thermistors.",
+    )
+    valve_klipper_pin: str = Field(
+        "PG1", min_length=1, description="Klipper pin name of the 3-way valve ([output_pin] of the klipper dialect)."
     )
     step_pin: str = Field("PF0", min_length=1, description="Klipper step pin name.")
     dir_pin: str = Field("PF1", min_length=1, description="Klipper direction pin name.")
@@ -118,7 +125,8 @@ def _default_inflation_pump() -> PumpConfig:
         stroke_mm=120.0,
         lead_mm=2.0,
         flow_ml_min=30.0,
-        refill_valve_pin=9,
+        refill_valve_pin=42,
+        valve_klipper_pin="PL7",
         step_pin="PF6",
         dir_pin="PF7",
         enable_pin="!PF2",
@@ -147,6 +155,19 @@ class PunctureConfig(_Section):
     settle_s: float = Field(
         5.0, ge=0.0, le=3600.0, description="Wait in s after each puncture before the next one."
     )
+    jet_pins: tuple[int, ...] = Field(
+        (23, 25, 27, 29, 31, 33),
+        min_length=1,
+        max_length=64,
+        description="Marlin dialect: M42 pin (Arduino number) of the jet valve of membrane k (index k of the "
+        "brick's membranes, in order); stock firmware has no M760.",
+    )
+    jet_klipper_pins: tuple[str, ...] = Field(
+        ("PA1", "PA3", "PA5", "PA7", "PC6", "PC4"),
+        min_length=1,
+        max_length=64,
+        description="Klipper dialect: pin name of the jet valve of membrane k ([output_pin jet_<k>]).",
+    )
 
 
 class UVConfig(_Section):
@@ -160,6 +181,16 @@ class UVConfig(_Section):
     )
     wavelength_nm: float = Field(405.0, ge=200.0, le=500.0, description="Peak wavelength in nm.")
     power_s: int = Field(255, ge=1, le=255, description="Source power command (M3 S, 0-255); 255 = full power.")
+    klipper_pin: str = Field(
+        "PH3", min_length=1, description="Klipper dialect: PWM pin of the UV source ([output_pin uv], off at shutdown)."
+    )
+    watchdog_margin_s: float = Field(
+        2.0,
+        gt=0.0,
+        le=600.0,
+        description="Sender watchdog: seconds beyond a UV exposure's planned dwell without the rig's reply after "
+        "which the sender switches the UV off and stops the pumps (M112).",
+    )
     cure_margin: float = Field(
         1.25, ge=1.0, le=10.0, description="Cure depth over the thickest wall (dimensionless factor >= 1)."
     )
@@ -180,6 +211,9 @@ class CoolingConfig(_Section):
     )
     power_s: int = Field(255, ge=0, le=255, description="Cooler power command (M106 S, 0-255).")
     precool_s: float = Field(10.0, ge=0.0, le=3600.0, description="Seconds of cooling before the first stage.")
+    klipper_pin: str = Field(
+        "PH6", min_length=1, description="Klipper dialect: pin of the cooler ([output_pin cooler]; RAMPS fan D9)."
+    )
 
 
 class PolymerConfig(_Section):
@@ -217,6 +251,31 @@ class ProcessConfig(_Section):
     )
 
 
+DIALECTS = ("liquifab", "marlin", "klipper")
+
+# Arduino pins a RAMPS 1.4 board (Marlin's BOARD_RAMPS_14_EFB) drives itself: stepper step/dir/enable of X, Y, Z,
+# E0, E1; heaters D10 / D8 and the fan D9; endstops; thermistors A13-A15 (D67-D69); the serial port D0/D1; the
+# LED D13. Marlin's M42 refuses them ("Protected pin") unless forced with I1, so the marlin dialect does not use them.
+RAMPS_PROTECTED_PINS = frozenset(
+    {0, 1, 2, 3, 8, 9, 10, 13, 14, 15, 18, 19, 24, 26, 28, 30, 34, 36, 38, 46, 48, 54, 55, 56, 60, 61, 62, 67, 68, 69}
+)
+
+
+class FirmwareConfig(_Section):
+    """Which firmware runs on the rig controller; selects the G-code dialect of ``rig.gcode``."""
+
+    dialect: Literal["liquifab", "marlin", "klipper"] = Field(
+        "liquifab",
+        description="liquifab: the LiquiFab rig firmware (M760 jet, M771 soft limits, M790/M791 recovery); "
+        "marlin: stock Marlin 2.x, documented codes only; klipper: Klipper with the emitted klipper.cfg.",
+    )
+    confirm_execution: bool = Field(
+        True,
+        description="marlin / klipper: the sender sends M400 after each plunger move, dwell, valve, jet and UV line and "
+        "journals the line only after M400's ok (the command has run, not only been queued).",
+    )
+
+
 class TankConfig(_Section):
     """The density-matched immersion tank (Earth only)."""
 
@@ -238,6 +297,7 @@ class RigConfig(_Section):
         "earth-tank", description="Where the rig works: a density-matched tank on Earth, or weightlessness."
     )
     serial: SerialConfig = Field(default_factory=SerialConfig, description="Host connection.")
+    firmware: FirmwareConfig = Field(default_factory=FirmwareConfig, description="Controller firmware (dialect).")
     syringe: PumpConfig = Field(default_factory=PumpConfig, description="The polymer syringe pump (tool T0).")
     inflation: InflationConfig = Field(default_factory=InflationConfig, description="The inflation device.")
     puncture: PunctureConfig = Field(default_factory=PunctureConfig, description="The puncture nozzle.")
@@ -260,6 +320,27 @@ class RigConfig(_Section):
         merged = _deep_merge(preset_table(preset), data)
         merged["preset"] = preset
         return merged
+
+    @model_validator(mode="after")
+    def _dialect_pins(self) -> RigConfig:
+        if self.firmware.dialect != "marlin":
+            return self
+        pins = [("syringe.refill_valve_pin", self.syringe.refill_valve_pin),
+                ("inflation.syringe.refill_valve_pin", self.inflation.syringe.refill_valve_pin)]
+        pins += [(f"puncture.jet_pins[{i}]", p) for i, p in enumerate(self.puncture.jet_pins)]
+        for name, pin in pins:
+            if pin in RAMPS_PROTECTED_PINS:
+                raise ValueError(
+                    f"{name} = {pin}: Marlin's M42 refuses pins RAMPS 1.4 uses itself "
+                    f"({', '.join(str(p) for p in sorted(RAMPS_PROTECTED_PINS))}); choose a free pin 0-255, e.g. "
+                    "AUX-2 D40/D42/D44 or AUX-4 D23-D33 (firmware.dialect = marlin)"
+                )
+        seen: dict[int, str] = {}
+        for name, pin in pins:
+            if pin in seen:
+                raise ValueError(f"{name} = {pin}: the same pin as {seen[pin]}; every valve needs its own pin")
+            seen[pin] = name
+        return self
 
     @property
     def cooling_active(self) -> bool:

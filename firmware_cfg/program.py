@@ -1,13 +1,18 @@
 """Process program for solved bricks: inject, inflate, puncture, relax, cure (seed paper, Fig. 5b-g).
 
-G-code dialect (Marlin host conventions, documented in firmware_cfg/README.md):
+Three G-code dialects (``rig.firmware.dialect``; firmware_cfg/README.md, "Firmware dialects"):
 
-- ``T0`` polymer syringe, ``T1`` inflation syringe; ``M83`` relative E; ``G1 E<mm> F<mm/min>`` moves the plunger
-  of the selected syringe by E mm (positive dispenses, negative withdraws);
-- ``M42 P<pin> S255`` / ``S0`` switches a syringe's 3-way valve to the reservoir / to the outlet (refills);
-- ``M760 P<k> S<ms>`` fires the jetting nozzle at ring membrane k (index into the brick's membrane list);
-- ``M3 S<0-255>`` / ``M5`` UV source on / off; ``M106 S<0-255>`` / ``M107`` cooler on / off;
-- ``G4 S<s>`` dwell; ``M0 <message>`` operator step; ``M400`` wait for moves; ``G92 E0`` new syringe.
+- ``liquifab`` (the LiquiFab rig firmware): ``T0``/``T1`` select the polymer / inflation syringe, ``M83`` relative
+  E, ``G1 E<mm> F<mm/min>`` plunger moves, ``M42 P<pin> S255/S0`` valves, ``M760 P<k> S<ms>`` jet at membrane k,
+  ``M3 S``/``M5`` UV, ``M106``/``M107`` cooler, ``G4 S<s>`` dwell, ``M0`` operator step, ``M771`` soft limits;
+- ``marlin`` (stock Marlin 2.x, documented codes only): the same moves, ``M400`` before every valve, jet and UV
+  switch, ``M42`` jet valves, ``G4 P<ms>``, ``M302 P1``, ``M204 R``, operator steps as host ``@pause`` lines;
+- ``klipper``: ``MANUAL_STEPPER`` moves (absolute plunger positions), ``SET_PIN`` valves and cooler, the
+  ``LIQUIFAB_JET`` / ``LIQUIFAB_UV_ON`` / ``LIQUIFAB_UV_OFF`` macros of the emitted ``klipper.cfg``, ``G4 P<ms>``,
+  operator steps as host ``@pause`` lines.
+
+Every dialect keeps the comments ``; liquifab:step N label``, ``; liquifab:ports ...`` and ``puncture membrane
+<ring>`` that tools read.
 """
 
 from __future__ import annotations
@@ -18,7 +23,15 @@ from dataclasses import dataclass, field
 
 from .config import RigConfig
 from .errors import RigError
-from .settings import FirmwareSettings, PumpSettings, firmware_settings, fmt, settings_commands
+from .settings import (
+    KLIPPER_STEPPERS,
+    KLIPPER_VALVES,
+    FirmwareSettings,
+    PumpSettings,
+    firmware_settings,
+    fmt,
+    settings_commands,
+)
 from .tank import TankMix, tank_mix
 
 FACE_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
@@ -46,7 +59,7 @@ class Command:
 
     code: str  # empty for a pure comment line
     comment: str = ""
-    kind: str = "other"  # setup | dispense | refill | valve | tool | puncture | wait | uv | cool | operator | other
+    kind: str = "other"  # setup | dispense | refill | valve | tool | puncture | wait | uv | cool | operator | host | other
     tool: int | None = None
     steps: int = 0  # signed motor steps of a plunger move
     duration_s: float = 0.0
@@ -137,9 +150,12 @@ def _puncture_order(membranes: Sequence[str]) -> tuple[tuple[int, str], ...]:
 
 
 class _Planner:
+    """Emits the commands of one dialect; the process logic (what happens when) is shared."""
+
     def __init__(self, rig: RigConfig, fw: FirmwareSettings) -> None:
         self.rig = rig
         self.fw = fw
+        self.dialect = rig.firmware.dialect
         self.commands: list[Command] = []
         self.position = {0: 0, 1: 0}  # plunger steps from "full"
         self.tool: int | None = None
@@ -147,23 +163,55 @@ class _Planner:
     def add(self, code: str, comment: str = "", **kw) -> None:
         self.commands.append(Command(code, comment, **kw))
 
+    def sync(self, why: str) -> None:
+        """Stock Marlin runs M42 / M3 at once, not after the queued moves: wait for them first."""
+        if self.dialect == "marlin":
+            self.add("M400", f"wait for the moves before {why}", kind="other")
+
     def select(self, pump: PumpSettings) -> None:
         if self.tool != pump.tool:
-            self.add(f"T{pump.tool}", f"select {pump.label} syringe", kind="tool", tool=pump.tool)
+            if self.dialect != "klipper":  # Klipper names the stepper in every move
+                self.add(f"T{pump.tool}", f"select {pump.label} syringe", kind="tool", tool=pump.tool)
             self.tool = pump.tool
 
     def move(self, pump: PumpSettings, steps: int, kind: str, comment: str) -> None:
         mm = pump.mm_for_steps(steps)
         duration = abs(mm) / pump.feed_mm_min * 60.0
-        self.add(
-            f"G1 E{fmt(mm, 5)} F{fmt(pump.feed_mm_min, 2)}",
-            comment,
-            kind=kind,
-            tool=pump.tool,
-            steps=steps,
-            duration_s=duration,
-        )
+        if self.dialect == "klipper":
+            target = pump.mm_for_steps(self.position[pump.tool] + steps)
+            code = (f"MANUAL_STEPPER STEPPER={KLIPPER_STEPPERS[pump.tool]} MOVE={fmt(target, 5)} "
+                    f"SPEED={fmt(pump.feed_mm_min / 60.0, 5)}")
+        else:
+            code = f"G1 E{fmt(mm, 5)} F{fmt(pump.feed_mm_min, 2)}"
+        self.add(code, comment, kind=kind, tool=pump.tool, steps=steps, duration_s=duration)
         self.position[pump.tool] += steps
+
+    def valve(self, pump: PumpSettings, reservoir: bool) -> None:
+        where = "reservoir" if reservoir else "outlet"
+        comment = f"{pump.label} valve -> {where}"
+        if self.dialect == "klipper":
+            self.add(f"SET_PIN PIN={KLIPPER_VALVES[pump.tool]} VALUE={1 if reservoir else 0}", comment, kind="valve")
+            return
+        self.sync(f"switching the {pump.label} valve")
+        self.add(f"M42 P{pump.refill_valve_pin} S{255 if reservoir else 0}", comment, kind="valve")
+
+    def new_syringe(self, pump: PumpSettings) -> None:
+        comment = f"new full {pump.label} syringe: plunger at 0"
+        if self.dialect == "klipper":
+            self.add(f"MANUAL_STEPPER STEPPER={KLIPPER_STEPPERS[pump.tool]} SET_POSITION=0", comment, kind="setup",
+                     tool=pump.tool)
+        else:
+            self.add("G92 E0", comment, kind="setup", tool=pump.tool)
+        self.position[pump.tool] = 0
+
+    def operator(self, text: str, comment: str) -> None:
+        if self.dialect == "liquifab":
+            self.add(f"M0 {text}", comment, kind="operator")
+            return
+        # Stock Marlin ignores M0 without a display or EMERGENCY_PARSER, and Klipper needs [pause_resume]: the
+        # sender pauses itself (a host command, never sent) once the rig is idle.
+        self.add("M400", "wait for the rig to be idle before the operator step", kind="other")
+        self.add(f"@pause {text}", comment, kind="host")
 
     def dispense(self, pump: PumpSettings, volume_mm3: float, what: str) -> DispensePlan:
         steps_total = pump.steps_for_volume(volume_mm3)
@@ -179,13 +227,9 @@ class _Planner:
             )
         self.select(pump)
         if not pump.allow_refill and self.position[pump.tool] + steps_total > capacity_steps:
-            self.add(
-                f"M0 Replace the T{pump.tool} {pump.label} syringe with a full one",
-                "operator: syringe swap (refills disabled)",
-                kind="operator",
-            )
-            self.add("G92 E0", f"new full {pump.label} syringe: plunger at 0", kind="setup", tool=pump.tool)
-            self.position[pump.tool] = 0
+            self.operator(f"Replace the T{pump.tool} {pump.label} syringe with a full one",
+                          "operator: syringe swap (refills disabled)")
+            self.new_syringe(pump)
             swaps += 1
         remaining = steps_total
         part = 0
@@ -193,9 +237,9 @@ class _Planner:
             available = capacity_steps - self.position[pump.tool]
             if available <= 0:
                 pos_steps = self.position[pump.tool]
-                self.add(f"M42 P{pump.refill_valve_pin} S255", f"{pump.label} valve -> reservoir", kind="valve")
+                self.valve(pump, True)
                 self.move(pump, -pos_steps, "refill", f"refill {pump.label}: withdraw to full")
-                self.add(f"M42 P{pump.refill_valve_pin} S0", f"{pump.label} valve -> outlet", kind="valve")
+                self.valve(pump, False)
                 refills += 1
                 continue
             chunk = min(available, remaining)
@@ -217,9 +261,45 @@ class _Planner:
             syringe_swaps=swaps,
         )
 
-    def wait(self, seconds: float, comment: str) -> None:
-        if seconds > 0:
-            self.add(f"G4 S{fmt(seconds, 2)}", comment, kind="wait", duration_s=round(seconds, 2))
+    def wait(self, seconds: float, comment: str, kind: str = "wait") -> None:
+        if seconds <= 0:
+            return
+        if self.dialect == "liquifab":
+            self.add(f"G4 S{fmt(seconds, 2)}", comment, kind=kind, duration_s=round(seconds, 2))
+        else:  # Marlin's G4 S takes whole seconds, Klipper's G4 reads only P: milliseconds everywhere
+            ms = int(round(seconds * 1000.0))
+            self.add(f"G4 P{ms}", comment, kind=kind, duration_s=ms / 1000.0)
+
+    def puncture(self, k: int, label: str) -> None:
+        pulse = self.rig.puncture.pulse_ms
+        comment = f"puncture membrane {label}"
+        if self.dialect == "liquifab":
+            self.add(f"M760 P{k} S{pulse}", comment, kind="puncture", duration_s=pulse / 1000.0)
+        elif self.dialect == "klipper":
+            self.add(f"LIQUIFAB_JET MEMBRANE={k} PULSE_MS={pulse}", comment, kind="puncture",
+                     duration_s=pulse / 1000.0)
+        else:
+            pin = self.rig.puncture.jet_pins[k]
+            self.sync(f"opening the jet of membrane {label}")
+            self.add(f"M42 P{pin} S255", comment, kind="puncture")
+            self.add(f"G4 P{pulse}", f"jet pulse {pulse} ms", kind="puncture", duration_s=pulse / 1000.0)
+            self.sync(f"closing the jet of membrane {label}")
+            self.add(f"M42 P{pin} S0", f"jet of membrane {label} closed", kind="puncture")
+
+    def uv(self, on: bool, comment: str) -> None:
+        power = self.rig.uv.power_s
+        if self.dialect == "klipper":
+            self.add(f"LIQUIFAB_UV_ON POWER={power}" if on else "LIQUIFAB_UV_OFF", comment, kind="uv")
+            return
+        self.sync("switching the UV source")
+        self.add(f"M3 S{power}" if on else "M5", comment, kind="uv")
+
+    def cooler(self, on: bool, comment: str) -> None:
+        power = self.rig.cooling.power_s
+        if self.dialect == "klipper":
+            self.add(f"SET_PIN PIN=cooler VALUE={power if on else 0}", comment, kind="cool")
+        else:
+            self.add(f"M106 S{power}" if on else "M107", comment, kind="cool")
 
 
 def _cure_plan(rig: RigConfig, brick: BrickProcessInput) -> CurePlan:
@@ -262,6 +342,20 @@ def _check_input(brick: BrickProcessInput, index: int) -> None:
         raise RigError(f"{where}: inflation_volume_mm3 must be > 0 when inflate is true")
 
 
+def _check_jets(rig: RigConfig, brick: BrickProcessInput, index: int) -> None:
+    dialect = rig.firmware.dialect
+    if dialect == "liquifab":
+        return  # M760 P<k> addresses the membrane itself
+    field = "jet_pins" if dialect == "marlin" else "jet_klipper_pins"
+    pins = getattr(rig.puncture, field)
+    if len(brick.membranes) > len(pins):
+        raise RigError(
+            f"rig.puncture.{field}: step {index} ({brick.label}) has {len(brick.membranes)} membranes to puncture, "
+            f"but only {len(pins)} jet pins are configured (need 1 pin per membrane, at most 64; "
+            f"firmware.dialect = {dialect})"
+        )
+
+
 def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessProgram:
     """Plan the process for one brick or for each assembly step in order; RigError on bad input."""
     if not steps:
@@ -275,16 +369,22 @@ def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessP
     pl = _Planner(rig, fw)
     pl.add("", f"LiquiFab process program for '{rig.name}' (preset {rig.preset}), {len(steps)} step(s)")
     pl.add("", "start with both syringes full and primed (plunger position 0)")
+    pl.add("", f"liquifab:dialect {rig.firmware.dialect}")
+    pl.add("", f"liquifab:sender uv_watchdog_s={fmt(rig.uv.watchdog_margin_s, 3)} "
+               f"confirm_execution={'true' if rig.firmware.confirm_execution else 'false'}")
     for p in fw.pumps:
+        stepper = f" stepper={KLIPPER_STEPPERS[p.tool]}" if rig.firmware.dialect == "klipper" else ""
         pl.add(
             "",
-            f"liquifab:pump T{p.tool} label={p.label} steps_per_mm={fmt(p.steps_per_mm)} area_mm2={fmt(p.area_mm2)}",
+            f"liquifab:pump T{p.tool} label={p.label} steps_per_mm={fmt(p.steps_per_mm)} area_mm2={fmt(p.area_mm2)}"
+            f"{stepper}",
         )
-    for code, comment in settings_commands(fw):
-        pl.add(code, comment, kind="setup")
+    for code, comment in settings_commands(fw, rig.firmware.dialect):
+        pl.add(code, comment, kind="setup" if code else "other")
     plans: list[StepPlan] = []
     for index, brick in enumerate(steps, start=1):
         _check_input(brick, index)
+        _check_jets(rig, brick, index)
         start = len(pl.commands)
         pl.add("", f"==== step {index}: {brick.label} ====")
         pl.add("", f"liquifab:step {index} {brick.label}")
@@ -306,8 +406,7 @@ def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessP
         if order:
             pl.add("", "puncture the membranes inside the rings (Fig. 5e)")
         for k, label in order:
-            pl.add(f"M760 P{k} S{rig.puncture.pulse_ms}", f"puncture membrane {label}", kind="puncture",
-                   duration_s=rig.puncture.pulse_ms / 1000.0)
+            pl.puncture(k, label)
             pl.wait(rig.puncture.settle_s, "settle after puncture")
         length = 2.0 * brick.cure_distance_mm
         tau = rig.polymer.viscosity_pa_s * (length / 1000.0) / rig.polymer.interfacial_tension_n_m
@@ -315,19 +414,18 @@ def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessP
         pl.wait(relax, "relax to the constant-mean-curvature shape (Fig. 5f)")
         cure = _cure_plan(rig, brick)
         port = f" on ring {brick.illumination_ring}" if brick.illumination_ring else ""
-        pl.add(f"M0 Remove the illumination-port plug{port} and insert the UV source", "operator step (Fig. 5g)",
-               kind="operator")
+        pl.operator(f"Remove the illumination-port plug{port} and insert the UV source", "operator step (Fig. 5g)")
         if cure.cooling:
-            pl.add(f"M106 S{rig.cooling.power_s}", "cooler on: the medium cannot convect", kind="cool")
+            pl.cooler(True, "cooler on: the medium cannot convect")
             pl.wait(rig.cooling.precool_s, "precool")
         for s in range(cure.stages):
-            pl.add(f"M3 S{rig.uv.power_s}", f"UV on, stage {s + 1}/{cure.stages}", kind="uv")
-            pl.wait(round(cure.stage_s, 2), f"exposure {fmt(cure.stage_s, 2)} s")
-            pl.add("M5", "UV off", kind="uv")
+            pl.uv(True, f"UV on, stage {s + 1}/{cure.stages}")
+            pl.wait(round(cure.stage_s, 2), f"exposure {fmt(cure.stage_s, 2)} s", kind="exposure")
+            pl.uv(False, "UV off")
             if s + 1 < cure.stages:
                 pl.wait(cure.cool_pause_s, "dark pause: limit the exotherm")
         if cure.cooling:
-            pl.add("M107", "cooler off", kind="cool")
+            pl.cooler(False, "cooler off")
         pl.add("M400", f"step {index} done", kind="other")
         duration = sum(c.duration_s for c in pl.commands[start:])
         plans.append(

@@ -11,16 +11,41 @@ from __future__ import annotations
 
 import re
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 STATE_RE = re.compile(
     r"^LF LAST:(\d+) PENDING:(\d+) BOOT:(\d+) T0:(-?\d+) T1:(-?\d+) D0:(\d+) D1:(\d+) HALTED:([01])"
     r" CFG:([0-9a-f]{8}) Q:(\d+)$"
 )
-OK_RE = re.compile(r"^ok(?: N(\d+))?\b")
-RESEND_RE = re.compile(r"^(?:Resend|rs):\s*N?(\d+)\s*$")
-META_PUMP_RE = re.compile(r"liquifab:pump T(\d) label=(\S+) steps_per_mm=([0-9.]+) area_mm2=([0-9.]+)")
+OK_RE = re.compile(r"^ok(?:\s+N(\d+))?\b")
+# Marlin "Resend: 5", Repetier/Smoothie "rs 5" / "rs N5", OctoPrint's VirtualPrinter "Resend:5"
+RESEND_RE = re.compile(r"^(?:Resend:|rs:?)\s*N?(\d+)\s*$", re.IGNORECASE)
+META_PUMP_RE = re.compile(
+    r"liquifab:pump T(\d) label=(\S+) steps_per_mm=([0-9.]+) area_mm2=([0-9.]+)(?: stepper=(\S+))?"
+)
+META_DIALECT_RE = re.compile(r"liquifab:dialect (\w+)")
+META_SENDER_RE = re.compile(r"liquifab:sender uv_watchdog_s=([0-9.]+) confirm_execution=(true|false)")
 RECOVERABLE_ERRORS = ("checksum mismatch", "Line Number is not Last Line Number+1", "No Checksum", "No Line Number")
+# A firmware's answer that it did not run the command (Marlin's echo:, Klipper's "!! ", OctoPrint's VirtualPrinter).
+REJECTIONS = ("unknown command", "invalid extruder", "cold extrusion prevented", "unknown g-code", "unknown m-code",
+              "protected pin", "printer halted", "killed")
+
+
+LINE_ERROR_RE = re.compile(r"checksum|line ?number|last line|expected line", re.IGNORECASE)
+
+
+def is_line_error(text: str) -> bool:
+    """An ``Error:`` about the transmission (checksum, line number): a resend follows, the command did not run."""
+    return bool(LINE_ERROR_RE.search(text))
+
+
+def is_rejection(line: str) -> bool:
+    """True for a reply saying the firmware refused or could not run a command."""
+    lowered = line.lower()
+    return line.startswith("!!") or any(tag in lowered for tag in REJECTIONS)
+
+
+POSITION_RE = re.compile(r"(?:^|\s)E:\s*(-?\d+(?:\.\d+)?)")
 
 
 def checksum(payload: bytes) -> int:
@@ -54,33 +79,153 @@ class PumpMeta:
     label: str
     steps_per_mm: float
     area_mm2: float
+    stepper: str = ""  # Klipper manual_stepper name (klipper dialect)
+
+
+# what a line does, for the sender: move (plunger), dwell, jet, uv-on, uv-off, switch (valve, cooler), setup, other
+LINE_KINDS = ("move", "dwell", "jet", "uv-on", "uv-off", "switch", "setup", "other")
 
 
 @dataclass(frozen=True)
 class Program:
-    """A G-code file as the sender streams it: command ``i`` (1-based) is sent as line ``N<i>``."""
+    """A G-code file as the sender streams it: command ``i`` (1-based) is sent as line ``N<i>``.
+
+    Host commands (``@pause <text>``) are not sent and take no line number; ``host[i]`` lists those before line
+    i (``host[total + 1]``: after the last). Everything the sender needs per line is computed once here, so the
+    sender does O(1) work per line: ``dispensed[i]`` the forward steps per tool after lines 1..i, ``kinds``,
+    ``durations_s``, ``uv_on[i - 1]`` (the UV source is on while line i runs), ``e_moves`` (tool and signed mm of
+    a plunger move, else None).
+    """
 
     commands: tuple[str, ...]
     pumps: tuple[PumpMeta, ...]
+    dialect: str = "liquifab"
+    host: dict[int, tuple[str, ...]] = field(default_factory=dict)
+    dispensed: tuple[tuple[int, int], ...] = ((0, 0),)
+    kinds: tuple[str, ...] = ()
+    durations_s: tuple[float, ...] = ()
+    uv_on: tuple[bool, ...] = ()
+    e_moves: tuple[tuple[int, float] | None, ...] = ()
+    uv_watchdog_s: float | None = None  # from ``; liquifab:sender`` (rig.uv.watchdog_margin_s)
+    confirm_execution: bool | None = None  # from ``; liquifab:sender`` (rig.firmware.confirm_execution)
 
     @property
     def total(self) -> int:
         return len(self.commands)
 
+    def dispensed_mm3(self, upto: int) -> tuple[float, float]:
+        steps = self.dispensed[upto]
+        meta = {p.tool: p for p in self.pumps}
+        return tuple(  # type: ignore[return-value]
+            steps[t] / meta[t].steps_per_mm * meta[t].area_mm2 if t in meta and meta[t].steps_per_mm else 0.0
+            for t in (0, 1)
+        )
+
+
+def _klipper_params(command: str) -> dict[str, str]:
+    out = {}
+    for token in command.split()[1:]:
+        key, sep, value = token.partition("=")
+        if sep:
+            out[key.upper()] = value
+    return out
+
 
 def parse_program(text: str) -> Program:
-    """Commands (non-empty, comments stripped) and the ``; liquifab:pump`` metadata of a rig.gcode file."""
-    commands, pumps = [], []
+    """Commands (non-empty, comments stripped), host commands and the ``; liquifab:`` metadata of a rig.gcode."""
+    commands: list[str] = []
+    pumps: list[PumpMeta] = []
+    host: dict[int, list[str]] = {}
+    dialect = "liquifab"
+    watchdog, confirm = None, None
     for raw in text.splitlines():
-        match = META_PUMP_RE.search(raw)
-        if match and raw.lstrip().startswith(";"):
-            pumps.append(PumpMeta(int(match[1]), match[2], float(match[3]), float(match[4])))
+        stripped = raw.lstrip()
+        if stripped.startswith(";"):
+            match = META_PUMP_RE.search(raw)
+            if match:
+                pumps.append(PumpMeta(int(match[1]), match[2], float(match[3]), float(match[4]), match[5] or ""))
+            match = META_DIALECT_RE.search(raw)
+            if match:
+                dialect = match[1]
+            match = META_SENDER_RE.search(raw)
+            if match:
+                watchdog, confirm = float(match[1]), match[2] == "true"
         code = code_of(raw)
-        if code:
-            if "*" in code or any(ord(ch) > 126 or ord(ch) < 32 for ch in code):
-                raise ValueError(f"G-code line {raw!r} contains '*' or a non-ASCII character")
-            commands.append(code)
-    return Program(tuple(commands), tuple(pumps))
+        if not code:
+            continue
+        if code.startswith("@"):
+            host.setdefault(len(commands) + 1, []).append(code)
+            continue
+        if "*" in code or any(ord(ch) > 126 or ord(ch) < 32 for ch in code):
+            raise ValueError(f"G-code line {raw!r} contains '*' or a non-ASCII character")
+        commands.append(code)
+    spmm = {p.tool: p.steps_per_mm for p in pumps}
+    by_stepper = {p.stepper: p.tool for p in pumps if p.stepper}
+    dispensed = [(0, 0)]
+    kinds, durations, uv_flags, e_moves = [], [], [], []
+    steps = [0, 0]
+    tool = 0
+    klipper_pos = {0: 0.0, 1: 0.0}
+    uv = False
+    for command in commands:
+        parts = command.split()
+        head = parts[0].upper()
+        w = words(command)
+        kind, duration, move = "other", 0.0, None
+        uv_flags.append(uv)
+        try:
+            if head in ("T0", "T1"):
+                tool, kind = int(head[1]), "setup"
+            elif head in ("G1", "G0") and "E" in w:
+                mm = float(w["E"])
+                s = int(round(mm * spmm.get(tool, 0.0)))
+                if s > 0:
+                    steps[tool] += s
+                feed = float(w.get("F", 0) or 0)
+                duration = abs(mm) / feed * 60.0 if feed > 0 else 0.0
+                kind, move = "move", (tool, mm)
+            elif head == "MANUAL_STEPPER":
+                kp = _klipper_params(command)
+                t = by_stepper.get(kp.get("STEPPER", ""))
+                kind = "setup"
+                if t is not None and "SET_POSITION" in kp:
+                    klipper_pos[t] = float(kp["SET_POSITION"])
+                if t is not None and "MOVE" in kp:
+                    target = float(kp["MOVE"])
+                    s = int(round(target * spmm.get(t, 0.0))) - int(round(klipper_pos[t] * spmm.get(t, 0.0)))
+                    if s > 0:
+                        steps[t] += s
+                    speed = float(kp.get("SPEED", 0) or 0)
+                    duration = abs(target - klipper_pos[t]) / speed if speed > 0 else 0.0
+                    kind, move = "move", (t, target - klipper_pos[t])
+                    klipper_pos[t] = target
+            elif head == "G4":
+                duration = float(w.get("S", 0) or 0) + float(w.get("P", 0) or 0) / 1000.0
+                kind = "dwell"
+            elif head == "M760" or head == "LIQUIFAB_JET":
+                kp = _klipper_params(command)
+                duration = float(w.get("S", 0) or 0) / 1000.0 if head == "M760" else float(kp.get("PULSE_MS", 0)) / 1000.0
+                kind = "jet"
+            elif head == "M3" or head == "LIQUIFAB_UV_ON":
+                power = float(w.get("S", 255) or 0) if head == "M3" else 1.0
+                uv = power > 0
+                kind = "uv-on" if uv else "uv-off"
+            elif head == "M5" or head == "LIQUIFAB_UV_OFF":
+                uv, kind = False, "uv-off"
+            elif head == "M42" or head == "SET_PIN" or head in ("M106", "M107"):
+                kind = "switch"
+            elif head in ("M92", "M203", "M201", "M204", "M302", "M83", "M82", "M771", "G92", "M110"):
+                kind = "setup"
+        except ValueError as error:
+            raise ValueError(f"G-code line {command!r}: {error}") from None
+        kinds.append(kind)
+        durations.append(duration)
+        e_moves.append(move)
+        dispensed.append((steps[0], steps[1]))
+    return Program(
+        tuple(commands), tuple(pumps), dialect, {k: tuple(v) for k, v in host.items()}, tuple(dispensed),
+        tuple(kinds), tuple(durations), tuple(uv_flags), tuple(e_moves), watchdog, confirm,
+    )
 
 
 def words(command: str) -> dict[str, str]:
@@ -148,7 +293,8 @@ def format_state(state: RigState) -> str:
     )
 
 
-_MODAL_HEADS = ("M92", "M203", "M201", "M771", "M83", "M82", "T0", "T1", "M42", "M106", "M107", "M3", "M5")
+_MODAL_HEADS = ("M92", "M203", "M201", "M771", "M83", "M82", "T0", "T1", "M42", "M106", "M107", "M3", "M5",
+                "M204", "M302", "SET_PIN", "LIQUIFAB_UV_ON", "LIQUIFAB_UV_OFF")
 
 
 def modal_key(command: str) -> str | None:
@@ -164,6 +310,13 @@ def modal_key(command: str) -> str | None:
         return f"{head} T{w.get('T', '0')}"
     if head == "M42":
         return f"M42 P{w.get('P', '')}"
+    if head in ("M204", "M302"):
+        return head
+    if head == "SET_PIN":
+        pin = _klipper_params(command).get("PIN", "")
+        return "uv" if pin == "uv" else "fan" if pin == "cooler" else f"SET_PIN {pin}"
+    if head.startswith("LIQUIFAB_UV"):
+        return "uv"
     if head in ("M83", "M82"):
         return "extrusion"
     if head in ("T0", "T1"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -44,6 +45,14 @@ def run_sheet(program: ProcessProgram) -> str:
         "",
         "Start with both syringes full and primed (plunger at position 0). Stream `rig.gcode` with "
         "`liquifab rig send PORT rig.gcode --journal run.journal`; load `firmware.gcode` once per controller.",
+        "",
+        f"Firmware dialect `{rig.firmware.dialect}` (`rig.firmware.dialect`): " + {
+            "liquifab": "the LiquiFab rig firmware (M760 jet, M771 soft limits, M790/M791 recovery).",
+            "marlin": "stock Marlin 2.x (EXTRUDERS 2, DISTINCT_E_FACTORS, SPINDLE_FEATURE or LASER_FEATURE for M3/M5); "
+                      "operator steps are `@pause` lines the sender handles.",
+            "klipper": "Klipper with `klipper.cfg` included in printer.cfg; operator steps are `@pause` lines the "
+                       "sender handles.",
+        }[rig.firmware.dialect],
         "",
         "## Firmware settings",
         "",
@@ -188,6 +197,21 @@ def write_outputs(directory: Path, rig: RigConfig, steps: Sequence[BrickProcessI
     paths = []
     for name in OUTPUT_NAMES:
         path = directory / name
-        path.write_bytes(texts[name].encode("utf-8"))
+        write_atomic(path, texts[name].encode("utf-8"))
         paths.append(path)
     return paths
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a sibling temporary file, fsync it and rename it over ``path`` (all or nothing)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

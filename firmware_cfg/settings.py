@@ -11,6 +11,10 @@ from dataclasses import dataclass
 from .config import PumpConfig, RigConfig
 from .errors import RigError
 
+# Klipper section names of the two pumps and their valves (tool index -> name).
+KLIPPER_STEPPERS = {0: "polymer_syringe", 1: "inflation_syringe"}
+KLIPPER_VALVES = {0: "polymer_valve", 1: "inflation_valve"}
+
 # The G-code prints plunger travel with 5 decimals; steps per mm above this would not round-trip to a step.
 MAX_STEPS_PER_MM = 50_000.0
 
@@ -119,49 +123,85 @@ def firmware_settings(rig: RigConfig) -> FirmwareSettings:
     )
 
 
-def settings_commands(fw: FirmwareSettings) -> list[tuple[str, str]]:
-    """(command, comment) pairs that configure the controller (shared by firmware.gcode and rig.gcode)."""
+def settings_commands(fw: FirmwareSettings, dialect: str = "liquifab") -> list[tuple[str, str]]:
+    """(command, comment) pairs that configure the controller (shared by firmware.gcode and rig.gcode).
+
+    A pair with an empty command is a comment line. ``liquifab``: per-tool M92 / M203 / M201 and the M771 soft
+    limits; ``marlin`` (stock, EXTRUDERS 2 + DISTINCT_E_FACTORS): M92 / M203 / M201 per tool, ``M204 R`` (Marlin
+    applies the retract acceleration, not M201, to E-only moves), ``M302 P1`` (no hotend: allow cold E moves);
+    ``klipper``: the settings live in klipper.cfg, the program only enables the steppers at position 0.
+    """
     out: list[tuple[str, str]] = []
+    if dialect == "klipper":
+        for p in fw.pumps:
+            name = KLIPPER_STEPPERS[p.tool]
+            out.append((f"MANUAL_STEPPER STEPPER={name} ENABLE=1", f"{p.label}: motor on (settings in klipper.cfg)"))
+            out.append((f"MANUAL_STEPPER STEPPER={name} SET_POSITION=0", f"{p.label}: full syringe, plunger at 0"))
+        return out
     for p in fw.pumps:
         out.append((f"M92 T{p.tool} E{fmt(p.steps_per_mm)}", f"{p.label}: steps/mm = steps/rev * microsteps / lead"))
         out.append((f"M203 T{p.tool} E{fmt(p.max_feed_mm_s)}", f"{p.label}: max plunger feed mm/s"))
         out.append((f"M201 T{p.tool} E{fmt(p.max_accel_mm_s2, 1)}", f"{p.label}: max plunger accel mm/s^2"))
-        out.append((f"M771 T{p.tool} S0 L{fmt(p.stroke_mm)}", f"{p.label}: soft limits 0..stroke mm"))
+        if dialect == "liquifab":
+            out.append((f"M771 T{p.tool} S0 L{fmt(p.stroke_mm)}", f"{p.label}: soft limits 0..stroke mm"))
+        else:
+            out.append(("", f"{p.label}: plunger stays within 0..{fmt(p.stroke_mm)} mm (planned; Marlin has no E "
+                            "soft limits)"))
+    if dialect == "marlin":
+        accel = min(p.max_accel_mm_s2 for p in fw.pumps)
+        out.append((f"M204 R{fmt(accel, 1)}", "E-only moves use the retract acceleration (the slower pump's limit)"))
+        out.append(("M302 P1", "allow cold extrusion: the rig has no hotend"))
     out.append(("M83", "relative E: each G1 E is plunger travel in mm"))
     return out
 
 
 def marlin_preamble(rig: RigConfig, fw: FirmwareSettings) -> str:
-    """``firmware.gcode``: Marlin configuration preamble (needs DISTINCT_E_FACTORS, EXTRUDERS 2)."""
-    lines = [
-        f"; LiquiFab firmware settings for '{rig.name}' (preset {rig.preset})",
-        "; Marlin: EXTRUDERS 2, DISTINCT_E_FACTORS; T0 = polymer syringe, T1 = inflation syringe.",
-        "; M771 T<n> S<min> L<max> is the LiquiFab rig's plunger soft limit (mm); stock Marlin ignores it.",
-    ]
+    """``firmware.gcode``: the controller settings once per controller, in the rig's dialect.
+
+    liquifab / marlin need EXTRUDERS 2 and DISTINCT_E_FACTORS; for klipper the file only points to klipper.cfg.
+    """
+    dialect = rig.firmware.dialect
+    lines = [f"; LiquiFab firmware settings for '{rig.name}' (preset {rig.preset}), dialect {dialect}"]
+    if dialect == "klipper":
+        lines.append("; Klipper keeps every setting in its configuration: include klipper.cfg in printer.cfg.")
+    elif dialect == "marlin":
+        lines += [
+            "; stock Marlin 2.x: EXTRUDERS 2, DISTINCT_E_FACTORS, SPINDLE_FEATURE or LASER_FEATURE (M3/M5 = UV source),",
+            "; a free PWM fan output (M106/M107 = cooler). T0 = polymer syringe, T1 = inflation syringe.",
+        ]
+    else:
+        lines += [
+            "; Marlin: EXTRUDERS 2, DISTINCT_E_FACTORS; T0 = polymer syringe, T1 = inflation syringe.",
+            "; M771 T<n> S<min> L<max> is the LiquiFab rig's plunger soft limit (mm); stock Marlin ignores it.",
+        ]
     for p in fw.pumps:
         lines.append(
             f"; T{p.tool} {p.label}: bore {fmt(p.bore_mm, 2)} mm, area {fmt(p.area_mm2)} mm^2, "
             f"{fmt(p.steps_per_mm)} steps/mm, {fmt(p.steps_per_ml)} steps/ml, capacity {fmt(p.capacity_mm3 / 1000.0)} ml, "
             f"feed limit {fmt(p.max_feed_mm_min, 2)} mm/min"
         )
-    for command, comment in settings_commands(fw):
-        lines.append(f"{command} ; {comment}")
-    lines.append("M500 ; store settings in EEPROM")
+    if dialect != "klipper":
+        for command, comment in settings_commands(fw, dialect):
+            lines.append(f"{command} ; {comment}" if command else f"; {comment}")
+        lines.append("M500 ; store settings in EEPROM")
     return "\n".join(lines) + "\n"
 
 
 def klipper_fragment(rig: RigConfig, fw: FirmwareSettings) -> str:
-    """``klipper.cfg``: one ``[manual_stepper]`` section per syringe pump."""
+    """``klipper.cfg``: the pumps (``[manual_stepper]`` with the soft limits), valves, jets, UV source, cooler and
+    the ``LIQUIFAB_JET`` / ``LIQUIFAB_UV_ON`` / ``LIQUIFAB_UV_OFF`` macros the klipper dialect calls.
+
+    Include it from printer.cfg next to ``[mcu]`` and ``[printer] kinematics: none``. Every output is off at
+    shutdown (``shutdown_value: 0``), so an emergency stop (M112) also switches the UV source off.
+    """
     lines = [f"# LiquiFab Klipper fragment for '{rig.name}' (preset {rig.preset})", ""]
-    for p, cfg, name in (
-        (fw.polymer, rig.syringe, "polymer_syringe"),
-        (fw.inflation, rig.inflation.syringe, "inflation_syringe"),
-    ):
+    for p, cfg in ((fw.polymer, rig.syringe), (fw.inflation, rig.inflation.syringe)):
+        name = KLIPPER_STEPPERS[p.tool]
         lines += [
             f"# {p.label}: bore {fmt(p.bore_mm, 2)} mm -> {fmt(p.area_mm2)} mm^2; {fmt(p.steps_per_ml)} steps/ml; "
             f"capacity {fmt(p.capacity_mm3 / 1000.0)} ml",
-            f"# soft limits: plunger position 0 .. {fmt(p.stroke_mm)} mm (enforce in macros: "
-            f"MANUAL_STEPPER STEPPER={name} MOVE=<0..{fmt(p.stroke_mm)}>)",
+            f"# soft limits: plunger position 0 .. {fmt(p.stroke_mm)} mm (position_min / position_max: MANUAL_STEPPER "
+            "refuses moves outside)",
             f"[manual_stepper {name}]",
             f"step_pin: {cfg.step_pin}",
             f"dir_pin: {cfg.dir_pin}",
@@ -171,6 +211,53 @@ def klipper_fragment(rig: RigConfig, fw: FirmwareSettings) -> str:
             f"rotation_distance: {fmt(cfg.lead_mm)}",
             f"velocity: {fmt(p.max_feed_mm_s)}",
             f"accel: {fmt(p.max_accel_mm_s2, 1)}",
+            "position_min: 0",
+            f"position_max: {fmt(p.stroke_mm)}",
+            "",
+            f"# {p.label} 3-way valve: 1 = reservoir, 0 = outlet",
+            f"[output_pin {KLIPPER_VALVES[p.tool]}]",
+            f"pin: {cfg.valve_klipper_pin}",
+            "value: 0",
+            "shutdown_value: 0",
             "",
         ]
+    for k, pin in enumerate(rig.puncture.jet_klipper_pins):
+        lines += [f"# jet valve of membrane {k}", f"[output_pin jet_{k}]", f"pin: {pin}", "value: 0",
+                  "shutdown_value: 0", ""]
+    lines += [
+        "# UV source: PWM, SET_PIN VALUE in the 0-255 scale of rig.uv.power_s; off at shutdown (M112, MCU loss)",
+        "[output_pin uv]",
+        f"pin: {rig.uv.klipper_pin}",
+        "pwm: True",
+        "cycle_time: 0.010",
+        "scale: 255",
+        "value: 0",
+        "shutdown_value: 0",
+        "",
+        "# cooler: SET_PIN VALUE in the 0-255 scale of rig.cooling.power_s",
+        "[output_pin cooler]",
+        f"pin: {rig.cooling.klipper_pin}",
+        "pwm: True",
+        "cycle_time: 0.010",
+        "scale: 255",
+        "value: 0",
+        "shutdown_value: 0",
+        "",
+        "# LIQUIFAB_JET MEMBRANE=<k> PULSE_MS=<ms>: one jet pulse at membrane k",
+        "[gcode_macro LIQUIFAB_JET]",
+        "gcode:",
+        "  SET_PIN PIN=jet_{params.MEMBRANE|int} VALUE=1",
+        "  G4 P{params.PULSE_MS|int}",
+        "  SET_PIN PIN=jet_{params.MEMBRANE|int} VALUE=0",
+        "",
+        "# LIQUIFAB_UV_ON POWER=<1-255> / LIQUIFAB_UV_OFF",
+        "[gcode_macro LIQUIFAB_UV_ON]",
+        "gcode:",
+        "  SET_PIN PIN=uv VALUE={params.POWER|default(255)|int}",
+        "",
+        "[gcode_macro LIQUIFAB_UV_OFF]",
+        "gcode:",
+        "  SET_PIN PIN=uv VALUE=0",
+        "",
+    ]
     return "\n".join(lines)

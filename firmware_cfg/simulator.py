@@ -11,12 +11,19 @@ lines, lost ``ok``, delayed replies, a disconnect while a given line runs (the m
 reset while a given line runs (volatile settings lost, the move stops half-way).
 
 Transports: a TCP port on 127.0.0.1 (:class:`RigServer` with ``tcp_port``) or a pseudo-terminal (``pty=True``).
+The transport reads on its own thread, like a firmware's serial interrupt: ``M112`` is acted on at once
+(Marlin's emergency parser: UV off, pumps stop, the running command is abandoned) even while a long command
+runs or the firmware hangs; every other line waits in the receive queue for the command loop.
+
+``ok_format="plain"`` answers a bare ``ok`` and forgets its line counter on a reset, like stock Marlin without
+ADVANCED_OK. ``uv_real_s`` is the wall-clock time the UV output was on (from ``M3`` to ``M5``, ``M112`` or a reset).
 """
 
 from __future__ import annotations
 
 import errno
 import os
+import queue
 import random
 import re
 import select
@@ -41,6 +48,8 @@ class Faults:
     delay_rate: float = 0.0  # per reply line: probability of the delay
     disconnect_at_line: int | None = None  # drop the connection while this line runs (once)
     reset_at_line: int | None = None  # reset the firmware while this line runs (once)
+    hang_at_line: int | None = None  # the command loop hangs half-way through this line (only M112 is heard)
+    lose_ack_lines: tuple[int, ...] = ()  # the ok of these numbered lines is not sent (once each)
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -71,6 +80,10 @@ class _CommandError(Exception):
     pass
 
 
+class _Halted(Exception):
+    pass
+
+
 @dataclass
 class _Volatile:
     tool: int = 0
@@ -87,7 +100,11 @@ class _Volatile:
 class SimulatedRig:
     """The firmware. ``feed(raw_line)`` processes one received line; replies go to ``self.output``."""
 
-    def __init__(self, faults: Faults | None = None, time_scale: float = 0.0, keepalive_s: float = 0.05) -> None:
+    def __init__(self, faults: Faults | None = None, time_scale: float = 0.0, keepalive_s: float = 0.05,
+                 ok_format: str = "advanced") -> None:
+        if ok_format not in ("advanced", "plain"):
+            raise ValueError(f"ok_format = {ok_format!r}: allowed advanced, plain")
+        self.ok_format = ok_format
         self.faults = faults or Faults()
         self.rng = random.Random(self.faults.seed)
         self.time_scale = time_scale  # real seconds per simulated second
@@ -103,6 +120,10 @@ class SimulatedRig:
         # volatile
         self.v = _Volatile()
         self.uv_exposure_s = 0.0
+        self.uv_real_s = 0.0  # wall-clock seconds with the UV output on
+        self.uv_intervals: list[tuple[float, float]] = []  # (on, off) monotonic times
+        self._uv_on_at: float | None = None
+        self.stopping = False
         self.punctures: list[int] = []
         self.log: list[tuple] = []
         self.executed: dict[int, int] = {}
@@ -110,6 +131,8 @@ class SimulatedRig:
                          "delayed": 0, "rejected": 0, "resets": 0, "disconnects": 0}
         self._disconnect_done = False
         self._reset_done = False
+        self._hang_done = False
+        self._lost_once: set[int] = set()
         self.output = None  # callable(bytes) set by the transport
         self.on_disconnect = None  # callable() set by the transport
 
@@ -128,11 +151,31 @@ class SimulatedRig:
             self.output(data + b"\n")
 
     def _ok(self, numbered: bool) -> None:
-        if numbered and self.faults.lose_ack_rate and self.rng.random() < self.faults.lose_ack_rate:
+        lose_now = numbered and self.last in self.faults.lose_ack_lines and self.last not in self._lost_once
+        if lose_now or (numbered and self.faults.lose_ack_rate and self.rng.random() < self.faults.lose_ack_rate):
+            self._lost_once.add(self.last)
             self.counters["lost_ack"] += 1
             self.log.append(("lost-ack", self.last))
             return
-        self._emit(f"ok N{self.last}")
+        self._emit("ok" if self.ok_format == "plain" else f"ok N{self.last}")
+
+    def set_uv(self, power: int) -> None:
+        """Switch the UV output, measuring the real time it is on."""
+        now = time.monotonic()
+        if power > 0 and self._uv_on_at is None:
+            self._uv_on_at = now
+        elif power <= 0 and self._uv_on_at is not None:
+            self.uv_real_s += now - self._uv_on_at
+            self.uv_intervals.append((self._uv_on_at, now))
+            self._uv_on_at = None
+        self.v.uv = max(0, power)
+
+    def emergency(self) -> None:
+        """M112 from the emergency parser: halt, UV off, the running command stops (no lock: it may be busy)."""
+        self.halted = True
+        self.set_uv(0)
+        self.log.append(("halt", self.last))
+        self._emit("Error:Printer halted. kill() called!")
 
     def state(self, query: int = 0) -> RigState:
         return RigState(
@@ -171,10 +214,7 @@ class SimulatedRig:
             raw = raw[:i] + bytes([self.rng.randrange(0x80, 0x100)]) + raw[i + 1:]
             self.counters["corrupt_in"] += 1
         if emergency:
-            self.halted = True
-            self.v.uv = 0
-            self.log.append(("halt", self.last))
-            self._emit("Error:Printer halted. kill() called!")
+            self.emergency()
             return
         if self.halted:
             self._emit("Error:Printer halted. kill() called!")
@@ -210,7 +250,7 @@ class SimulatedRig:
         self.counters["rejected"] += 1
         self._emit(f"Error:{message}, Last Line: {self.last}")
         self._emit(f"Resend: {self.last + 1}")
-        self._emit(f"ok N{self.last}")
+        self._emit("ok" if self.ok_format == "plain" else f"ok N{self.last}")
 
     # ------------------------------------------------------------------ execution
     def _run(self, command: str, number: int | None) -> None:
@@ -226,6 +266,8 @@ class SimulatedRig:
         except _Reset:
             self._do_reset()
             return
+        except _Halted:
+            return
         key = modal_key(command)
         if key is not None:
             self.v.modal[key] = command
@@ -237,6 +279,8 @@ class SimulatedRig:
             self._fault_point(number)  # instant commands: the faults hit after execution, before the ok
         except _Reset:
             self._do_reset()
+            return
+        except _Halted:
             return
         self._ok(number is not None)
 
@@ -252,11 +296,22 @@ class SimulatedRig:
         if number is not None and number == f.reset_at_line and not self._reset_done:
             self._reset_done = True
             raise _Reset
+        if number is not None and number == f.hang_at_line and not self._hang_done:
+            self._hang_done = True
+            self.counters["hangs"] = self.counters.get("hangs", 0) + 1
+            self.log.append(("hang", number))
+            while not self.halted and not self.stopping:
+                time.sleep(0.005)
+            raise _Halted
 
     def _do_reset(self) -> None:
         self.counters["resets"] += 1
         self.boot += 1
+        self.set_uv(0)
         self.v = _Volatile()
+        if self.ok_format == "plain":  # stock Marlin: the line counter and the move in progress are gone
+            self.last = 0
+            self.pending = None
         self.log.append(("reset", self.pending.line if self.pending else self.last))
         time.sleep(0.01)
         self.banner()
@@ -277,6 +332,8 @@ class SimulatedRig:
                 self._fault_point(number)
             if fraction >= 1.0:
                 return
+            if self.halted:
+                raise _Halted
             if now - last_busy >= self.keepalive_s:
                 self._emit("busy: processing")
                 last_busy = now
@@ -341,7 +398,7 @@ class SimulatedRig:
             self.v.steps_per_mm[tool_of()] = num("E")
         elif head == "M203":
             self.v.max_feed_mm_s[tool_of()] = num("E")
-        elif head == "M201" or head in ("M500", "M400", "M84", "M17", "M18"):
+        elif head == "M201" or head in ("M500", "M400", "M84", "M17", "M18", "M204", "M302", "M117"):
             pass
         elif head == "M771":
             self.v.limits_mm[tool_of()] = (num("S", 0.0), num("L"))
@@ -377,9 +434,9 @@ class SimulatedRig:
             self.punctures.append(int(num("P")))
             self._sleep(num("S", 100.0) / 1000.0, number)
         elif head == "M3":
-            self.v.uv = int(num("S", 255.0))
+            self.set_uv(int(num("S", 255.0)))
         elif head == "M5":
-            self.v.uv = 0
+            self.set_uv(0)
         elif head == "M106":
             self.v.fan = int(num("S", 255.0))
         elif head == "M107":
@@ -447,16 +504,25 @@ class SimulatedRig:
 class RigServer:
     """Serve a :class:`SimulatedRig` on a TCP port (127.0.0.1) or a pseudo-terminal, in a thread."""
 
-    def __init__(self, rig: SimulatedRig, *, pty: bool = False, tcp_port: int = 0, host: str = "127.0.0.1") -> None:
+    def __init__(self, rig: SimulatedRig, *, pty: bool = False, tcp_port: int = 0, host: str = "127.0.0.1",
+                 baud: int | None = None) -> None:
         if host not in ("127.0.0.1", "localhost", "::1"):
             raise ValueError("the simulator only listens on the loopback interface")
+        if baud is not None and not 1200 <= baud <= 4_000_000:
+            raise ValueError(f"baud = {baud}: allowed 1200..4000000 bit/s")
         self.rig = rig
+        # a pty or a socket has no baud rate: with ``baud`` every byte takes 10 bit times each way (8N1), like a UART
+        self.byte_s = 10.0 / baud if baud else 0.0
+        self._in_free = self._out_free = 0.0
+        self.bytes_in = self.bytes_out = 0  # bytes received (lines, with their newline) and sent
         self.use_pty = pty
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._conn: socket.socket | None = None
         self._out_lock = threading.Lock()
         self._discard_output = False
+        self._inbox: queue.Queue[tuple[float, bytes]] = queue.Queue()
+        self._executor: threading.Thread | None = None
         if pty:
             self.master, self.slave = os.openpty()
             import tty
@@ -481,6 +547,12 @@ class RigServer:
         with self._out_lock:
             if self._discard_output:
                 return
+            self.bytes_out += len(data)
+            if self.byte_s:
+                self._out_free = max(self._out_free, time.monotonic()) + len(data) * self.byte_s
+                delay = self._out_free - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
             if self.use_pty:
                 try:
                     os.write(self.master, data)
@@ -507,14 +579,44 @@ class RigServer:
 
     # input side --------------------------------------------------------
     def start(self) -> RigServer:
+        self._executor = threading.Thread(target=self._execute_forever, name="rig-sim-exec", daemon=True)
+        self._executor.start()
         self._thread = threading.Thread(target=self.serve_forever, name="rig-sim", daemon=True)
         self._thread.start()
         return self
 
+    def _receive(self, line: bytes) -> None:
+        """The serial interrupt: M112 acts at once (emergency parser), anything else waits for the command loop."""
+        self.bytes_in += len(line) + 1
+        if b"M112" in line:
+            self.rig.counters["received"] += 1
+            self.rig.emergency()
+        else:
+            if self.byte_s:  # the line is there once its last byte has crossed the wire
+                self._in_free = max(self._in_free, time.monotonic()) + (len(line) + 1) * self.byte_s
+            self._inbox.put((self._in_free, line))
+
+    def _execute_forever(self) -> None:
+        while not self._stop.is_set():
+            try:
+                arrival, line = self._inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            delay = arrival - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            self.rig.feed(line)
+            if self._discard_output:  # the "disconnect" is over once the command has finished
+                with self._out_lock:
+                    self._discard_output = False
+
     def stop(self) -> None:
         self._stop.set()
+        self.rig.stopping = True
         if self._thread is not None:
             self._thread.join(timeout=5)
+        if self._executor is not None:
+            self._executor.join(timeout=5)
         if self.use_pty:
             for fd in (self.master, self.slave):
                 try:
@@ -574,10 +676,10 @@ class RigServer:
             buffer += chunk
             while b"\n" in buffer:
                 line, buffer = buffer.split(b"\n", 1)
-                self.rig.feed(line)
-                if self._conn is not conn:
-                    conn.close()
-                    return
+                self._receive(line)
+            if self._conn is not conn:
+                conn.close()
+                return
 
     def _serve_fd(self) -> None:
         buffer = b""
@@ -597,8 +699,4 @@ class RigServer:
             buffer += chunk
             while b"\n" in buffer:
                 line, buffer = buffer.split(b"\n", 1)
-                self.rig.feed(line)
-                if self._discard_output:  # the "disconnect" is over once the command has finished
-                    with self._out_lock:
-                        self._discard_output = False
-                    buffer = b""
+                self._receive(line)

@@ -47,13 +47,15 @@ def send(
     ] = 1.0,
     keepalive_s: Annotated[float, typer.Option(min=0.0, help="The rig's busy: interval in s")] = 2.0,
     uv_watchdog_s: Annotated[
-        float, typer.Option(min=0.001, max=600.0, help="UV watchdog: s beyond a UV line's planned time without a "
-                            "reply before the UV is switched off (then M112 if the rig stays silent)")
-    ] = 2.0,
+        float | None, typer.Option(min=0.001, max=600.0, help="UV watchdog: s beyond a UV line's planned time "
+                                   "without a reply before the UV is switched off (then M112 if the rig stays "
+                                   "silent); default: the program's rig.uv.watchdog_margin_s")
+    ] = None,
     confirm: Annotated[
-        bool, typer.Option(help="marlin / klipper programs: M400 after each move, dwell, valve, jet and UV line; "
-                           "journal the line after its ok")
-    ] = True,
+        bool | None, typer.Option("--confirm/--no-confirm", help="marlin / klipper programs: M400 after each move, "
+                                  "dwell, valve, jet and UV line, journaled after its ok; default: the program's "
+                                  "rig.firmware.confirm_execution")
+    ] = None,
     yes: Annotated[
         bool, typer.Option("--yes", help="Confirm operator steps (@pause) without asking (unattended tests only)")
     ] = False,
@@ -151,6 +153,9 @@ def simulate(
     hang_at_line: Annotated[
         int | None, typer.Option(min=1, help="The firmware hangs half-way through line N (only M112 is heard)")
     ] = None,
+    baud: Annotated[
+        int | None, typer.Option(min=1200, max=4_000_000, help="Pace every byte like a UART at this baud rate (8N1)")
+    ] = None,
     plain_ok: Annotated[
         bool, typer.Option("--plain-ok", help="Answer a bare ok and forget the line counter on a reset (stock Marlin)")
     ] = False,
@@ -182,7 +187,7 @@ def simulate(
     rig = SimulatedRig(faults, time_scale=time_scale, keepalive_s=keepalive_s,
                        ok_format="plain" if plain_ok else "advanced")
     try:
-        server = RigServer(rig, pty=pty, tcp_port=tcp or 0)
+        server = RigServer(rig, pty=pty, tcp_port=tcp or 0, baud=baud)
     except OSError as error:
         _fail(f"cannot listen on 127.0.0.1:{tcp}: {error.strerror or error}")
     stop = threading.Event()
@@ -204,6 +209,7 @@ def simulate(
         "counters": rig.counters,
         "halted": rig.halted,
         "uv_real_s": rig.uv_real_s,
+        "bytes": [server.bytes_in, server.bytes_out],
         "uv_exposure_s": rig.uv_exposure_s,
     }
     if log is not None:

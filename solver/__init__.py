@@ -7,19 +7,24 @@ It knows circles, planes and volumes, not bricks::
     >>> result.converged, round(2 * result.mean_curvature, 3)
     (True, 1.169)
 
-Internals are pure functions on ``(V, F)`` arrays (:mod:`solver.geometry`, :mod:`solver.newton`,
-:mod:`solver.refine`); :func:`solve` runs the refinement schedule and returns a frozen
-:class:`SolveResult`. :mod:`solver.evolver` drives Surface Evolver on the same :class:`Problem`.
+The public API is what this module exports: a :class:`Problem` (with its :class:`Circle` and :class:`Plane`
+constraints; :class:`MeshError` when it is not a valid mesh), :func:`solve` with its :class:`SolverSettings`,
+returning a frozen :class:`SolveResult` (face labels :data:`OUTER`, :data:`INNER`, :data:`WETTED`,
+:data:`CLOSURE`), and :class:`Interrupted` (raised when ``should_stop`` says so). The modules behind it:
+:mod:`solver.shapes` (problem builders), :mod:`solver.solve` (named volumes, wall thickness),
+:mod:`solver.geometry`, :mod:`solver.newton`, :mod:`solver.refine`, :mod:`solver.adapt` (pure functions on
+``(V, F)`` arrays), :mod:`solver.richardson` (extrapolation), :mod:`solver.io` (PLY / STL), and
+:mod:`solver.evolver`, which drives Surface Evolver on the same :class:`Problem`. :mod:`solver.testing` holds
+what only the tests and the bench use (the Surface Evolver harness).
 """
 
 from solver.newton import Interrupted
-from solver.problem import Circle, Plane, Problem
-from solver.result import CLOSURE, INNER, LABEL_NAMES, OUTER, WETTED, SolveResult
+from solver.problem import Circle, MeshError, Plane, Problem
+from solver.result import CLOSURE, INNER, OUTER, WETTED, SolveResult
 from solver.settings import SolverSettings
-from solver.shapes import BoxRing
-from solver.solve import cavity_volume, closing_volume, solve, uniform_volume, wall_thickness
+from solver.solve import solve
 
 __all__ = [
-    "BoxRing", "CLOSURE", "Circle", "INNER", "Interrupted", "LABEL_NAMES", "OUTER", "Plane", "Problem", "SolveResult",
-    "SolverSettings", "WETTED", "cavity_volume", "closing_volume", "solve", "uniform_volume", "wall_thickness",
+    "CLOSURE", "Circle", "INNER", "Interrupted", "MeshError", "OUTER", "Plane", "Problem", "SolveResult",
+    "SolverSettings", "WETTED", "solve",
 ]

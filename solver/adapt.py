@@ -6,7 +6,8 @@ inside the solver's constraints)::
     >>> from solver import shapes
     >>> p = shapes.catenoid(radius=1.0, height=1.0, edge=0.3)
     >>> q = remesh(p, target=0.15)
-    >>> check_invariants(q)          # circle vertices on their circles, manifold, oriented
+    >>> from solver.problem import check_mesh
+    >>> check_mesh(q, 1e-12)         # circle vertices on their circles, manifold, oriented
     >>> bool(len(q.faces) > len(p.faces))
     True
 
@@ -40,10 +41,21 @@ import numpy as np
 from solver import geometry as geo
 from solver.problem import Problem
 from solver.remesh import equiangulate
-from solver.topology import edge_faces
 
 SPLIT_RATIO = 4.0 / 3.0
+"""Edges longer than this many target lengths are split (Botsch–Kobbelt: 4/3 and 4/5 keep a split or a
+collapse from creating an edge that the other rule would undo)."""
 COLLAPSE_RATIO = 4.0 / 5.0
+"""Edges shorter than this many target lengths are collapsed where the rules allow."""
+EDIT_PASSES = 12
+"""Passes of :func:`split_long_edges` / :func:`collapse_short_edges` at most; each pass edits every candidate
+edge whose faces no earlier edit of that pass touched, so a few passes finish and the bound only stops a loop."""
+COLLAPSE_MIN_AREA = 1e-12
+"""A collapse is refused when a changed face would keep less than this × target² of doubled area (crushed)."""
+COLLAPSE_MAX_TURN_COS = 0.5
+"""... or when a changed face's normal would turn by more than 60° (cosine below this: a flip or a fold)..."""
+COLLAPSE_MIN_ANGLE_DEG = 5.0
+"""... or when a changed face would get an angle below this (degrees) and worse than it had."""
 
 
 def _wrap(angle: float) -> float:
@@ -185,7 +197,7 @@ def split_long_edges(problem: Problem, target: float, ratio: float = SPLIT_RATIO
     """Split every splittable edge longer than ``ratio·target`` (longest first, repeatedly)."""
     m = _Mesh(problem)
     total = 0
-    for _ in range(12):
+    for _ in range(EDIT_PASSES):
         candidates = [(length, key) for length, key in m.edge_lengths() if length > ratio * target]
         if not candidates:
             break
@@ -264,9 +276,9 @@ def _try_collapse(m: _Mesh, a: int, b: int, target: float, max_length: float) ->
         new = np.array([x if v in (a, b) else m.V[v] for v in m.F[f]])
         n0, n1 = _face_normal(old), _face_normal(new)
         l0, l1 = np.linalg.norm(n0), np.linalg.norm(n1)
-        if l1 <= 1e-12 * target * target or n0 @ n1 < 0.5 * l0 * l1:
+        if l1 <= COLLAPSE_MIN_AREA * target * target or n0 @ n1 < COLLAPSE_MAX_TURN_COS * l0 * l1:
             return False
-        if _min_angle(new) < math.radians(5.0) and _min_angle(new) < _min_angle(old):
+        if _min_angle(new) < math.radians(COLLAPSE_MIN_ANGLE_DEG) and _min_angle(new) < _min_angle(old):
             return False
         for k in range(3):
             if np.linalg.norm(new[k] - new[(k + 1) % 3]) > max_length:
@@ -284,7 +296,7 @@ def collapse_short_edges(problem: Problem, target: float, ratio: float = COLLAPS
     """Collapse edges shorter than ``ratio·target`` where the rules allow (shortest first, repeatedly)."""
     m = _Mesh(problem)
     total = 0
-    for _ in range(12):
+    for _ in range(EDIT_PASSES):
         candidates = [(length, key) for length, key in m.edge_lengths() if length < ratio * target]
         if not candidates:
             break
@@ -301,35 +313,6 @@ def collapse_short_edges(problem: Problem, target: float, ratio: float = COLLAPS
         if done == 0:
             break
     return m.problem(problem), total
-
-
-def check_invariants(problem: Problem, tolerance: float = 1e-12) -> None:
-    """Raise AssertionError unless circle vertices lie on their circles (to ``tolerance`` relative), every
-    edge has at most two faces and those traverse it in opposite directions (consistent orientation), no
-    face is repeated or degenerate, and the per-vertex arrays match the vertices."""
-    n = len(problem.vertices)
-    for name in ("fixed", "vertex_circle", "vertex_angle", "vertex_plane"):
-        assert len(getattr(problem, name)) == n, name
-    assert len(problem.face_labels) == len(problem.faces)
-    F = problem.faces
-    assert np.all((F >= 0) & (F < n))
-    assert np.all((F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 0] != F[:, 2])), "degenerate face"
-    assert len(np.unique(np.sort(F, axis=1), axis=0)) == len(F), "repeated face"
-    scale = max(1.0, float(np.abs(problem.vertices).max()))
-    on = np.flatnonzero(problem.vertex_circle >= 0)
-    for i in on:
-        target = problem.circles[problem.vertex_circle[i]].point(problem.vertex_angle[i])
-        assert np.linalg.norm(target - problem.vertices[i]) <= tolerance * scale, f"vertex {i} off its circle"
-        assert problem.fixed[i], f"circle vertex {i} not fixed"
-    for index, plane in enumerate(problem.planes):
-        ids = problem.vertex_plane == index
-        normal = np.asarray(plane.normal, float)
-        off = np.abs((problem.vertices[ids] - np.asarray(plane.point)) @ normal)
-        assert np.all(off <= 1e-9 * scale), "sliding vertex off its plane"
-    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    assert len(np.unique(directed, axis=0)) == len(directed), "an edge is traversed twice in one direction"
-    _, _, count = edge_faces(F)
-    assert count.max() <= 2, "non-manifold edge"
 
 
 def mesh_quality(problem: Problem, V: np.ndarray | None = None) -> dict:

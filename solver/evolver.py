@@ -66,15 +66,23 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.problem import Problem
+from solver.problem import MeshError, Problem
 from solver.result import CLOSURE, INNER, OUTER, WETTED
+from solver.richardson import DIVISOR, extrapolate_pair, pair_error
 from solver.topology import edge_circles, edge_faces
 
 __all__ = ["EvolverNotFound", "EvolverFailed", "EvolverResult", "available", "write_datafile", "run_evolver",
            "evolver_executable"]
 
 FREE_LABELS = (OUTER, INNER)
+"""Labels of the tension-1 facets (the free area Evolver minimises)."""
 ZERO_TENSION_LABELS = (WETTED, CLOSURE)
+"""Labels of the tension-0 facets (fixed, or caps sliding on a plane)."""
+ON_PLANE_RTOL = 1e-9
+"""A tension-0 facet lies on a plane when its corners are within this × the mesh size of it (the builders
+put them there exactly; this allows for round-off)."""
+BODY_FACETS_PER_LINE = 20
+"""Facet numbers per line of the datafile's ``bodies`` section (continued with ``\\``)."""
 
 
 class EvolverNotFound(RuntimeError):
@@ -164,7 +172,7 @@ def _sliding_facets(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
         plane = problem.planes[k[f]]
         n = np.asarray(plane.normal, float)
         n = n / np.linalg.norm(n)
-        on[f] = bool(np.all(np.abs((V[F[f]] - np.asarray(plane.point, float)) @ n) <= 1e-9 * scale))
+        on[f] = bool(np.all(np.abs((V[F[f]] - np.asarray(plane.point, float)) @ n) <= ON_PLANE_RTOL * scale))
     sliding = cand & on
     return sliding, np.where(sliding, k, -1)
 
@@ -173,7 +181,6 @@ def _datafile_layout(problem: Problem):
     """Per-vertex, per-edge and per-facet attributes of the datafile (kept apart so tests can inspect it)."""
     F = np.asarray(problem.faces, int)
     labels = np.asarray(problem.face_labels, int)
-    n = len(problem.vertices)
     zero = np.isin(labels, ZERO_TENSION_LABELS)
     sliding, sliding_plane = _sliding_facets(problem)
     fixed_facet = zero & ~sliding
@@ -196,7 +203,6 @@ def _datafile_layout(problem: Problem):
     eplane = np.where((vplane[E[:, 0]] >= 0) & (vplane[E[:, 0]] == vplane[E[:, 1]]) & (ecircle < 0), vplane[E[:, 0]], -1)
     fplane = np.where((vplane[F[:, 0]] >= 0) & (vplane[F[:, 0]] == vplane[F[:, 1]]) & (vplane[F[:, 0]] == vplane[F[:, 2]]),
                       vplane[F[:, 0]], -1)
-    assert len(vfixed) == n
     return dict(E=E, FE=FE, vfixed=vfixed, vcircle=vcircle, vplane=vplane, ecircle=ecircle, efixed=efixed,
                 eplane=eplane, fplane=fplane, fixed_facet=fixed_facet, sliding=sliding)
 
@@ -257,8 +263,9 @@ def _datafile_text(problem: Problem) -> str:
         for k in range(3):  # corner k -> edge (F[f,k], F[f,k+1]) is opposite corner k+2
             a, b = F[f, k], F[f, (k + 1) % 3]
             j = L["FE"][f, (k + 2) % 3]
+            if {a, b} != set(E[j].tolist()):
+                raise MeshError(f"face {f}: corner {k} does not match its edge {j} in the edge table")
             parts.append(str(j + 1) if E[j, 0] == a else str(-(j + 1)))
-            assert {a, b} == set(E[j].tolist())
         line = f"{f + 1} {' '.join(parts)}"
         if labels[f] in ZERO_TENSION_LABELS:
             line += " tension 0"
@@ -272,7 +279,7 @@ def _datafile_text(problem: Problem) -> str:
         w("\nbodies\n1")
         for f in range(len(F)):
             w(f" {f + 1}")
-            if (f + 1) % 20 == 0 and f + 1 < len(F):
+            if (f + 1) % BODY_FACETS_PER_LINE == 0 and f + 1 < len(F):
                 w(" \\\n ")
         w(f" volume {_num(problem.volume)}\n")
     return out.getvalue()
@@ -290,134 +297,211 @@ def write_datafile(problem: Problem, path_or_stream) -> None:
 # ------------------------------------------------------------------------------------------------ script
 
 _MARK = "@@LQF"
+"""Prefix of every line the schedule prints for :func:`_parse` (Evolver's own output is passed over)."""
+COARSE_BLOCK_STEPS = 50
+"""Conjugate-gradient ``g`` steps between two tidy passes (``t`` / ``V`` / ``u``) of ``coarse_iterations``:
+often enough to keep the box-shaped coarse start from growing needles, rarely enough to stay cheap."""
+GRADIENT_BLOCK_STEPS = 10
+"""``g`` steps that stand in for one Newton step when ``use_hessian`` is False."""
+TRAILING_GRADIENT_STEPS = 2
+"""``g`` steps after the Newton loop whose energy change must also be below the tolerance: a stalled Newton
+step changes nothing, two gradient steps still move a mesh that is not at its minimum."""
+NOT_MEASURED = "1e30"
+"""The change a level starts from (Evolver's script language has no infinity): larger than any tolerance."""
+SCRIPT_VARIABLES = ("lqf_done", "lqf_prev", "lqf_ok", "lqf_cycle_ok", "lqf_level", "lqf_steps", "lqf_change",
+                    "lqf_old", "lqf_gold", "lqf_gchange", "lqf_pold", "lqf_pchange", "lqf_pcycle", "lqf_cpchange",
+                    "lqf_cycle", "lqf_newton")
+"""The schedule's state variables, declared before the procedures that use them (in this order)."""
+_SCRIPT_INITIAL = {"lqf_ok": "1", "lqf_cycle_ok": "1", "lqf_cpchange": "-1"}
 
 
-def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool, energy_tolerance: float,
-            max_hessian_steps: int, area_tolerance: float | None, has_body: bool, average: bool,
-            equiangulate: bool, coarse_iterations: int = 0, tiny_edge: float | None = None,
-            hessian_normal: bool = False, cycles: int = 1, pressure_tolerance: float | None = None) -> str:
-    press = "body[1].pressure" if has_body else "0"
-    vol = "body[1].volume" if has_body else "0"
-    g_half = max(iterations_per_level // 2, 0)
-    g_rest = max(iterations_per_level - g_half, 0)
-    # tiny-edge deletion before averaging: equiangulation plus averaging can collapse triangles into
-    # needles (edges ~1e-3 of the mean on a brick shell) that block the Newton steps
-    tidy = ("t lqf_tiny; " if tiny_edge else "") + ("V; " if average else "") + ("u; " if equiangulate else "")
-    ptol = float(pressure_tolerance) if (pressure_tolerance is not None and has_body) else -1.0
-    lines = [
+@dataclass(frozen=True)
+class _Schedule:
+    """What :func:`_script` writes, and the Evolver expressions for the body's pressure and volume."""
+
+    refine_levels: int
+    iterations_per_level: int
+    use_hessian: bool
+    energy_tolerance: float
+    max_hessian_steps: int
+    area_tolerance: float | None
+    has_body: bool
+    average: bool
+    equiangulate: bool
+    coarse_iterations: int
+    tiny_edge: float | None
+    hessian_normal: bool
+    cycles: int
+    pressure_tolerance: float | None
+
+    @property
+    def press(self) -> str:
+        return "body[1].pressure" if self.has_body else "0"
+
+    @property
+    def vol(self) -> str:
+        return "body[1].volume" if self.has_body else "0"
+
+    @property
+    def tidy(self) -> str:
+        """Commands between gradient blocks. Tiny-edge deletion comes before averaging: equiangulation plus
+        averaging can collapse triangles into needles (edges ~1e-3 of the mean on a brick shell) that block
+        the Newton steps."""
+        return ("t lqf_tiny; " if self.tiny_edge else "") + ("V; " if self.average else "") + \
+            ("u; " if self.equiangulate else "")
+
+
+def _script_header(s: _Schedule) -> list[str]:
+    """Settings and variable declarations."""
+    ptol = float(s.pressure_tolerance) if (s.pressure_tolerance is not None and s.has_body) else -1.0
+    return [
         "quiet on",
         # off: full 3D Newton towards the unrestricted discrete minimum (indefinite on tangential modes);
         # on: the normal-restricted discrete problem (positive definite). See run_evolver's hessian_normal.
-        f"hessian_normal {'on' if hessian_normal else 'off'}",
-        f"lqf_tol := {energy_tolerance!r}",
+        f"hessian_normal {'on' if s.hessian_normal else 'off'}",
+        f"lqf_tol := {s.energy_tolerance!r}",
         f"lqf_ptol := {ptol!r}",
-        f"lqf_atol := {(area_tolerance if area_tolerance is not None else -1.0)!r}",
-        "lqf_done := 0",
-        "lqf_prev := 0",
-        "lqf_ok := 1",
-        "lqf_cycle_ok := 1",
-        "lqf_level := 0",
-        "lqf_steps := 0",
-        "lqf_change := 0",
-        "lqf_old := 0",
-        "lqf_gold := 0",
-        "lqf_gchange := 0",
-        "lqf_pold := 0",
-        "lqf_pchange := 0",
-        "lqf_pcycle := 0",
-        "lqf_cpchange := -1",
-        "lqf_cycle := 0",
-        "lqf_newton := 0",
-        f"lqf_tiny := {(tiny_edge or 0.0)!r}",
+        f"lqf_atol := {(s.area_tolerance if s.area_tolerance is not None else -1.0)!r}",
+        *(f"{name} := {_SCRIPT_INITIAL.get(name, '0')}" for name in SCRIPT_VARIABLES),
+        f"lqf_tiny := {(s.tiny_edge or 0.0)!r}",
     ]
-    relaxing = use_hessian or iterations_per_level > 0
+
+
+def _relax_cycle(s: _Schedule) -> list[str]:
+    """One relaxation cycle of a level: gradient steps around the tidy pass, then the Newton loop and its checks."""
+    press = s.press
+    g_half = max(s.iterations_per_level // 2, 0)
+    g_rest = max(s.iterations_per_level - g_half, 0)
     # a step is converged when its energy change is below lqf_tol and (with a pressure tolerance) its
     # pressure change below lqf_ptol, both relative
     pending = ("(lqf_change > lqf_tol * abs(total_energy) or "
                f"(lqf_ptol > 0 and lqf_pchange > lqf_ptol * abs({press})))")
     cycle = [
         "  lqf_steps := 0;",
-        f"  if {iterations_per_level} > 0 then {{ g {g_half}; {tidy} g {g_rest}; }};",
-        "  lqf_old := total_energy + 1e30;",
-        "  lqf_change := 1e30;",
-        "  lqf_pchange := 1e30;",
-        f"  lqf_newton := {1 if use_hessian else 0};",
+        f"  if {s.iterations_per_level} > 0 then {{ g {g_half}; {s.tidy} g {g_rest}; }};",
+        f"  lqf_old := total_energy + {NOT_MEASURED};",
+        f"  lqf_change := {NOT_MEASURED};",
+        f"  lqf_pchange := {NOT_MEASURED};",
+        f"  lqf_newton := {1 if s.use_hessian else 0};",
     ]
-    if relaxing:
-        cycle += [
-            f"  while lqf_steps < {max_hessian_steps} and {pending} do {{",
-            "    lqf_old := total_energy;",
-            f"    lqf_pold := {press};",
-            "    if lqf_newton then hessian_seek else g 10;",
-            "    lqf_change := abs(lqf_old - total_energy);",
-            f"    lqf_pchange := abs(lqf_pold - {press});",
-            "    lqf_steps += 1;",
-            "  };",
-            "  lqf_cycle_ok := 1;",
-        ]
-        if not hessian_normal:
-            # two g steps must change the energy by less than lqf_tol too: a stalled Newton step changes nothing
-            cycle += [
-                "  lqf_gold := total_energy;",
-                "  g 2;",
-                "  lqf_gchange := abs(lqf_gold - total_energy);",
-                f"  if {pending} or lqf_gchange > lqf_tol * abs(total_energy) then lqf_cycle_ok := 0;",
-            ]
-        else:
-            # no trailing g steps: they move vertices tangentially, which the normal-restricted problem
-            # leaves alone by design (on the brick at level 2 they lower the area by ~1e-8 relative and
-            # shift the pressure by ~3e-5 relative)
-            cycle += ["  lqf_gchange := 0;", f"  if {pending} then lqf_cycle_ok := 0;"]
-    else:
-        cycle += ["  lqf_change := 0;", "  lqf_gchange := 0;", "  lqf_pchange := 0;", "  lqf_cycle_ok := 1;"]
+    if not (s.use_hessian or s.iterations_per_level > 0):
+        return cycle + ["  lqf_change := 0;", "  lqf_gchange := 0;", "  lqf_pchange := 0;", "  lqf_cycle_ok := 1;"]
     cycle += [
+        f"  while lqf_steps < {s.max_hessian_steps} and {pending} do {{",
+        "    lqf_old := total_energy;",
+        f"    lqf_pold := {press};",
+        f"    if lqf_newton then hessian_seek else g {GRADIENT_BLOCK_STEPS};",
+        "    lqf_change := abs(lqf_old - total_energy);",
+        f"    lqf_pchange := abs(lqf_pold - {press});",
+        "    lqf_steps += 1;",
+        "  };",
+        "  lqf_cycle_ok := 1;",
+    ]
+    if s.hessian_normal:
+        # no trailing g steps: they move vertices tangentially, which the normal-restricted problem
+        # leaves alone by design (on the brick at level 2 they lower the area by ~1e-8 relative and
+        # shift the pressure by ~3e-5 relative)
+        return cycle + ["  lqf_gchange := 0;", f"  if {pending} then lqf_cycle_ok := 0;"]
+    # two g steps must change the energy by less than lqf_tol too: a stalled Newton step changes nothing
+    return cycle + [
+        "  lqf_gold := total_energy;",
+        f"  g {TRAILING_GRADIENT_STEPS};",
+        "  lqf_gchange := abs(lqf_gold - total_energy);",
+        f"  if {pending} or lqf_gchange > lqf_tol * abs(total_energy) then lqf_cycle_ok := 0;",
+    ]
+
+
+def _script_procedures(s: _Schedule) -> list[str]:
+    """``lqf_relax`` (``cycles`` relaxation cycles; the last decides ``lqf_ok``) and ``lqf_report`` (one LEVEL line)."""
+    press = s.press
+    cycle = _relax_cycle(s) + [
         f"  if lqf_cycle > 1 then lqf_cpchange := abs({press} - lqf_pcycle);",
         f"  lqf_pcycle := {press};",
     ]
-    lines += [
+    return [
         "lqf_relax := {",
         "  lqf_cpchange := -1;",
-        f"  for ( lqf_cycle := 1 ; lqf_cycle <= {max(int(cycles), 1)} ; lqf_cycle += 1 ) {{",
+        f"  for ( lqf_cycle := 1 ; lqf_cycle <= {max(int(s.cycles), 1)} ; lqf_cycle += 1 ) {{",
         *cycle,
         "  };",
         "  if lqf_cycle_ok == 0 then lqf_ok := 0;",  # the last cycle of each level counts
         "}",
-    ]
-    lines += [
         "lqf_report := {",
         f'  printf "{_MARK} LEVEL %d %d %d %.17g %.17g %.17g %.17g %d %.6g %.17g %d %.17g %.17g\\n", lqf_level, '
-        f"facet_count, vertex_count, total_energy, {vol}, {press}, lqf_change, lqf_steps, clock, lqf_gchange, "
+        f"facet_count, vertex_count, total_energy, {s.vol}, {press}, lqf_change, lqf_steps, clock, lqf_gchange, "
         "lqf_newton, lqf_pchange, lqf_cpchange;",
         "}",
     ]
-    if coarse_iterations > 0:
-        # a start far from equilibrium (a box-shaped brick shell): conjugate-gradient steps in blocks of 50
+
+
+def _script_levels(s: _Schedule) -> list[str]:
+    """The coarse conjugate-gradient start (``coarse_iterations``), then relax / report / refine per level."""
+    lines = []
+    if s.coarse_iterations > 0:
+        # a start far from equilibrium (a box-shaped brick shell): conjugate-gradient steps in blocks
         # with averaging / equiangulation between them, before any Newton step sees the coarse mesh
-        blocks = -(-coarse_iterations // 50)
+        blocks = -(-s.coarse_iterations // COARSE_BLOCK_STEPS)
         lines += ["conj_grad on",
-                  f"for ( lqf_ii := 1 ; lqf_ii <= {blocks} ; lqf_ii += 1 ) {{ g 50; {tidy}}}"]
-    for level in range(refine_levels + 1):
+                  f"for ( lqf_ii := 1 ; lqf_ii <= {blocks} ; lqf_ii += 1 ) {{ g {COARSE_BLOCK_STEPS}; {s.tidy}}}"]
+    for level in range(s.refine_levels + 1):
         body = [f"lqf_level := {level};", "lqf_relax;", "lqf_report;"]
         if level > 0:
-            body += ["if lqf_atol > 0 then { if abs(total_energy - lqf_prev) / 3 < lqf_atol * abs(total_energy) "
-                     "then lqf_done := 1; };"]
+            # the same estimate as solver.richardson.pair_error, in Evolver's command language
+            body += [f"if lqf_atol > 0 then {{ if abs(total_energy - lqf_prev) / {DIVISOR:g} < lqf_atol * "
+                     "abs(total_energy) then lqf_done := 1; };"]
         body += ["lqf_prev := total_energy;"]
-        if level < refine_levels:
+        if level < s.refine_levels:
             body += ["if lqf_done == 0 then { r; lqf_tiny := lqf_tiny / 2; };"]
         lines.append("if lqf_done == 0 then { " + " ".join(body) + " }")
-    lines += [
-        f'printf "{_MARK} FINAL %.17g %.17g %.17g %d %d %.6g\\n", total_energy, {vol}, {press}, lqf_ok, lqf_done, clock',
+    return lines
+
+
+def _script_readback(s: _Schedule) -> list[str]:
+    """Print the FINAL line, every vertex and facet (with its label), END, and quit."""
+    return [
+        f'printf "{_MARK} FINAL %.17g %.17g %.17g %d %d %.6g\\n", total_energy, {s.vol}, {s.press}, lqf_ok, lqf_done, '
+        "clock",
         f'foreach vertex vv do printf "{_MARK} V %d %.17g %.17g %.17g\\n", vv.id, vv.x, vv.y, vv.z',
-        f'foreach facet ff do printf "{_MARK} F %d %d %d %d\\n", ff.vertex[1].id, ff.vertex[2].id, ff.vertex[3].id, ff.flabel',
+        f'foreach facet ff do printf "{_MARK} F %d %d %d %d\\n", ff.vertex[1].id, ff.vertex[2].id, ff.vertex[3].id, '
+        "ff.flabel",
         f'printf "{_MARK} END\\n"',
         "quit",
     ]
+
+
+def _script(*, refine_levels: int, iterations_per_level: int, use_hessian: bool, energy_tolerance: float,
+            max_hessian_steps: int, area_tolerance: float | None, has_body: bool, average: bool,
+            equiangulate: bool, coarse_iterations: int = 0, tiny_edge: float | None = None,
+            hessian_normal: bool = False, cycles: int = 1, pressure_tolerance: float | None = None) -> str:
+    """The Evolver command file of the schedule that :func:`run_evolver` documents::
+
+        >>> text = _script(refine_levels=1, iterations_per_level=20, use_hessian=True, energy_tolerance=1e-10,
+        ...                max_hessian_steps=30, area_tolerance=None, has_body=True, average=True, equiangulate=True)
+        >>> text.splitlines()[:2], "hessian_seek" in text, text.rstrip().endswith("quit")
+        (['quiet on', 'hessian_normal off'], True, True)
+    """
+    s = _Schedule(refine_levels=refine_levels, iterations_per_level=iterations_per_level, use_hessian=use_hessian,
+                  energy_tolerance=energy_tolerance, max_hessian_steps=max_hessian_steps, area_tolerance=area_tolerance,
+                  has_body=has_body, average=average, equiangulate=equiangulate, coarse_iterations=coarse_iterations,
+                  tiny_edge=tiny_edge, hessian_normal=hessian_normal, cycles=cycles, pressure_tolerance=pressure_tolerance)
+    lines = _script_header(s) + _script_procedures(s) + _script_levels(s) + _script_readback(s)
     return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------------------------------------ runner
 
-def _tail(text: str, n: int = 60) -> str:
+LOG_TAIL_LINES = 60
+"""Lines of Evolver's output kept in ``EvolverResult.log`` and in :class:`EvolverFailed` messages."""
+READBACK_RTOL = 1e-8
+"""The free area summed over the read-back facets must equal Evolver's total energy to this (relative): the
+mesh was printed with 17 digits, so a larger difference means the output was misread (or tensions differ)."""
+VOLUME_RTOL = 1e-6
+"""A relaxed run must meet the body's target volume to this (relative; Evolver's own volume constraint
+converges much further, so a miss means the run failed)."""
+
+
+def _tail(text: str, n: int = LOG_TAIL_LINES) -> str:
+    """The last ``n`` lines of Evolver's output, without the schedule's own ``@@LQF`` lines."""
     return "\n".join(line for line in text.splitlines()[-n:] if not line.startswith(_MARK))
 
 
@@ -503,6 +587,29 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
                      area_tolerance=area_tolerance, has_body=problem.volume is not None, average=average,
                      equiangulate=equiangulate, coarse_iterations=coarse_iterations, tiny_edge=tiny_edge,
                      hessian_normal=hessian_normal, cycles=cycles, pressure_tolerance=pressure_tolerance)
+    stdout, returncode, seconds = _run_process(exe, text, script, workdir=workdir, processes=processes, timeout_s=timeout_s)
+    levels, verts, faces, final, complete = _parse(stdout)
+    if final is None or not complete:
+        raise EvolverFailed(f"evolver exited with code {returncode} without a complete result", _tail(stdout))
+    vertices, F, face_labels = _read_mesh(verts, faces)
+    area, volume = _measures(vertices, F, face_labels, problem.volume is not None)
+    reasons = _failures(levels, final, area=area, volume=volume, target_volume=problem.volume,
+                        energy_tolerance=energy_tolerance, pressure_tolerance=pressure_tolerance,
+                        area_tolerance=area_tolerance, relaxed=iterations_per_level > 0 or use_hessian)
+    extrap = extrapolate_pair(levels[-2]["area"], levels[-1]["area"]) if len(levels) >= 2 else None
+    converged = not reasons
+    return EvolverResult(area=area, volume=volume, pressure=final["pressure"] if problem.volume is not None else None,
+                         vertices=vertices, faces=F, face_labels=face_labels, seconds=seconds, levels=tuple(levels),
+                         converged=converged, reason="converged" if converged else "; ".join(reasons),
+                         log=_tail(stdout), energy=final["energy"], clock=final["clock"], area_extrapolated=extrap,
+                         datafile=text)
+
+
+def _run_process(exe: str, text: str, script: str, *, workdir: str | os.PathLike | None, processes: int,
+                 timeout_s: float) -> tuple[str, int, float]:
+    """Run ``exe`` on the datafile ``text`` with the command file ``script`` in ``workdir`` (a temporary directory
+    when None; otherwise it keeps ``problem.fe``, ``schedule.cmd`` and ``evolver.log``): ``(stdout and stderr,
+    return code, wall seconds)``. Raises :class:`EvolverFailed` on a timeout."""
     tmp = None
     if workdir is None:
         tmp = tempfile.TemporaryDirectory(prefix="liquifab-evolver-")
@@ -528,50 +635,52 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
     finally:
         if tmp is not None:
             tmp.cleanup()
-    levels, verts, faces, final, complete = _parse(stdout)
-    if final is None or not complete:
-        raise EvolverFailed(f"evolver exited with code {proc.returncode} without a complete result", _tail(stdout))
+    return stdout, proc.returncode, seconds
 
+
+def _read_mesh(verts: dict, faces: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(V, F, face_labels)`` from the parsed V / F lines (Evolver's vertex ids renumbered from 0)."""
     ids = np.array(sorted(verts), int)
     index = {vid: i for i, vid in enumerate(ids.tolist())}
     vertices = np.array([verts[v] for v in ids.tolist()], float).reshape(-1, 3)
     fa = np.array(faces, int).reshape(-1, 4)
     F = np.vectorize(index.__getitem__, otypes=[int])(fa[:, :3]) if len(fa) else np.zeros((0, 3), int)
-    face_labels = fa[:, 3].copy()
-    a, b, c = vertices[F[:, 0]], vertices[F[:, 1]], vertices[F[:, 2]]
+    return vertices, F, fa[:, 3].copy()
+
+
+def _measures(V: np.ndarray, F: np.ndarray, face_labels: np.ndarray, has_volume: bool) -> tuple[float, float | None]:
+    """The free (tension-1) area of the read-back mesh, and its enclosed volume (None without a volume target)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     free = np.isin(face_labels, FREE_LABELS)
     area = float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)[free].sum())
-    volume = float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0) if problem.volume is not None else None
+    volume = float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0) if has_volume else None
+    return area, volume
 
+
+def _failures(levels: list[dict], final: dict, *, area: float, volume: float | None, target_volume: float | None,
+              energy_tolerance: float, pressure_tolerance: float | None, area_tolerance: float | None,
+              relaxed: bool) -> list[str]:
+    """Why a run is not converged (empty when it is): a level above the energy (or pressure) tolerance, the
+    area estimate above ``area_tolerance``, a read-back mesh whose area or volume disagrees with Evolver's."""
     reasons = []
     if not final["ok"]:
         bad = [lv["level"] for lv in levels
                if max(lv["energy_change"], lv["gradient_step_change"]) > energy_tolerance * abs(lv["area"])]
         reasons.append(f"energy change above {energy_tolerance:g} (relative) at level(s) {bad}")
-        if pressure_tolerance is not None and problem.volume is not None:
+        if pressure_tolerance is not None and target_volume is not None:
             pbad = [lv["level"] for lv in levels
                     if lv["pressure_change"] > pressure_tolerance * abs(lv["pressure"])]
             if pbad:
                 reasons.append(f"pressure change above {pressure_tolerance:g} (relative) at level(s) {pbad}")
-    extrap = None
     if len(levels) >= 2:
         a1, a0 = levels[-1]["area"], levels[-2]["area"]
-        extrap = a1 + (a1 - a0) / 3.0
-        if area_tolerance is not None and abs(a1 - a0) / 3.0 >= area_tolerance * abs(a1):
-            reasons.append(f"estimated area error {abs(a1 - a0) / 3 / abs(a1):.2e} >= area_tolerance "
+        if area_tolerance is not None and pair_error(a0, a1) >= area_tolerance * abs(a1):
+            reasons.append(f"estimated area error {pair_error(a0, a1) / abs(a1):.2e} >= area_tolerance "
                            f"{area_tolerance:g} after {len(levels) - 1} refinements")
     elif area_tolerance is not None:
         reasons.append("area_tolerance needs at least one refinement to estimate the error")
-    if abs(area - final["energy"]) > 1e-8 * max(1.0, abs(area)):
+    if abs(area - final["energy"]) > READBACK_RTOL * max(1.0, abs(area)):
         reasons.append(f"read-back free area {area!r} differs from Evolver energy {final['energy']!r}")
-    if problem.volume is not None and abs(volume - problem.volume) > 1e-6 * abs(problem.volume) and (
-            iterations_per_level > 0 or use_hessian):
-        reasons.append(f"volume {volume!r} misses target {problem.volume!r}")
-    converged = not reasons
-    return EvolverResult(area=area, volume=volume, pressure=final["pressure"] if problem.volume is not None else None,
-                         vertices=vertices, faces=F, face_labels=face_labels, seconds=seconds, levels=tuple(levels),
-                         converged=converged, reason="converged" if converged else "; ".join(reasons),
-                         log=_tail(stdout), energy=final["energy"], clock=final["clock"], area_extrapolated=extrap,
-                         datafile=text)
-
-
+    if target_volume is not None and abs(volume - target_volume) > VOLUME_RTOL * abs(target_volume) and relaxed:
+        reasons.append(f"volume {volume!r} misses target {target_volume!r}")
+    return reasons

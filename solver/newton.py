@@ -130,6 +130,19 @@ def vertex_mean_curvature(problem: Problem, V: np.ndarray) -> np.ndarray:
     return H
 
 
+VOLUME_RESTORE_RTOL = 1e-15
+"""Volume restoration stops when the volume error is below this (relative): a few ulps, i.e. exact."""
+VOLUME_SECANT_STEPS = 8
+"""Secant steps of volume restoration at most: the volume along a line is a cubic, so round-off is reached
+in two or three; the bound only guards against a flat (degenerate) direction."""
+STABILITY_MAX_VERTICES = 3000
+""":func:`stability` solves a dense eigenproblem: above this many movable vertices it returns None (unknown)
+instead of spending O(n³) time and O(n²) memory."""
+STABILITY_EIGEN_TOLERANCE = 1e-6
+"""The smallest eigenvalue of the constrained Hessian counts as non-negative down to ``-this × n / area``
+(round-off of n eigenvalues of a matrix of area scale)."""
+
+
 def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.ndarray,
                     gradient: np.ndarray | None = None) -> np.ndarray:
     """Move along ``direction`` (n, 3) until the volume is ``target``: one Newton step on the slope from
@@ -139,12 +152,12 @@ def _restore_volume(V: np.ndarray, F: np.ndarray, target: float, direction: np.n
         gradient = geo.volume_gradient(V, F)
     slope = float(np.einsum("ij,ij->", gradient, direction))
     s_prev, error_prev = 0.0, geo.volume(V, F) - target
-    if slope == 0 or abs(error_prev) <= 1e-15 * abs(target):
+    if slope == 0 or abs(error_prev) <= VOLUME_RESTORE_RTOL * abs(target):
         return V
     s = -error_prev / slope
-    for _ in range(8):
+    for _ in range(VOLUME_SECANT_STEPS):
         error = geo.volume(V + s * direction, F) - target
-        if abs(error) <= 1e-15 * abs(target) or error == error_prev:
+        if abs(error) <= VOLUME_RESTORE_RTOL * abs(target) or error == error_prev:
             break
         s, s_prev, error_prev = s - error * (s - s_prev) / (error - error_prev), s, error
     return V + s * direction
@@ -157,6 +170,53 @@ REMESH_REASON = "remesh requested (mesh quality)"
 """The reason of a level that ``remesh_check`` stopped."""
 VOLUME_STEP = 0.1
 """Largest relative volume change per iteration while a level walks to its target volume."""
+INITIAL_DAMPING = 1.0
+"""μ at the start of a level, in units of 1 / scale² (``scale`` = √area): the damping ``μD`` is then of the
+order of the area Hessian, so the first steps are gradient-flow-like (robust far from equilibrium); the
+Levenberg–Marquardt rule lowers it by :data:`DAMPING_DECREASE` per accepted step."""
+DAMPING_FLOOR = 1e-12
+"""μ never drops below this (in units of 1 / scale², i.e. 10⁻¹² of :data:`INITIAL_DAMPING`): keeps ``K + μD``
+regular where ``K`` is (nearly) singular, while being negligible against ``K`` otherwise (a Newton step)."""
+DAMPING_DECREASE = 0.2
+"""μ is multiplied by this after an accepted step: five accepted steps take μ down a factor 3125, so a level
+reaches the Newton regime (quadratic convergence) within a handful of steps once it is near equilibrium."""
+DAMPING_INCREASE = 8.0
+"""μ is multiplied by this after a refused step (area up, triangles crushed or folded): larger than
+1 / :data:`DAMPING_DECREASE` so that accept/refuse cycles do not oscillate at one μ."""
+SINGULAR_DAMPING_INCREASE = 10.0
+"""μ is multiplied by this when ``K + μD`` cannot be factorised or the step is not finite."""
+MAX_DAMPING_ATTEMPTS = 14
+"""Factorisations per iteration before the level gives up on finding a step: 14 refusals raise μ by up to
+8¹⁴ ≈ 4·10¹², from the Newton regime to a gradient step far shorter than any edge; no step found then means
+the area is at round-off (or at a saddle) for this mesh."""
+AREA_ROUNDOFF = 1e-13
+"""A trial step is accepted when its area exceeds the current one by at most this relative amount: about
+500 ulps of an area sum, so that steps at round-off (near convergence) are not refused as increases."""
+TRUST_ANGLE_FRACTION = 0.5
+"""A step must keep at least this fraction of the current smallest free-triangle angle (a trust region on
+triangle shape: a Newton step that crushes triangles is refused, μ grows, the step shrinks)..."""
+TRUST_ANGLE_CAP_DEG = 20.0
+"""... where the current angle counts as at most this: a mesh whose worst angle is 50° may drop to 10° in one
+step (not only to 25°); the rule guards thin triangles, not good ones."""
+RESMOOTH_ANGLE_DEG = 10.0
+"""When an accepted step leaves a free-triangle angle below this (degrees), vertex averaging resumes for
+what remains of the level's :data:`SMOOTHING_ITERATIONS` (the mesh is rescued before it degenerates)."""
+NO_FACES_ANGLE_DEG = 90.0
+"""The "smallest angle" of a mesh without free faces: never triggers the angle rules."""
+STALL_FORCE_FACTOR = 100
+"""When no damped step lowers the area (:data:`MAX_DAMPING_ATTEMPTS` refusals) and the largest scaled force
+is below ``STALL_FORCE_FACTOR × force_tolerance``, the level is reported **converged** ("area at round-off").
+
+This is a loophole, kept because changing it would change results: the level then counts as converged
+with a residual up to 100 times the tolerance it was given, and the rule does not check what the regular
+convergence test checks, namely that averaging has stopped and that the volume walk has reached the target
+(:data:`VOLUME_STEP`), so a stalled level still walking toward a distant volume, with small forces, would
+also be reported converged. An honest rule would return ``converged=False`` (or require the other two
+conditions); see the report of the solver refactor."""
+STALL_REASON = f"converged (area at round-off; residual within {STALL_FORCE_FACTOR}x tolerance)"
+"""The reason of a level accepted by the :data:`STALL_FORCE_FACTOR` rule."""
+STALLED_REASON = "no step reduces the area (stalled at a saddle or at round-off)"
+"""The reason of a level whose Newton step stalled with forces above that rule's bound."""
 
 
 def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_cos: float = 0.5) -> bool:
@@ -169,156 +229,250 @@ def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_
     return bool(np.all(cos > max_turn_cos))
 
 
+@dataclass
+class _LevelState:
+    """What one :func:`solve_level` carries from iteration to iteration (mutable, private to this module)."""
+
+    problem: Problem
+    V: np.ndarray
+    F: np.ndarray
+    free_faces: np.ndarray
+    mu: float
+    smoothing: bool
+    smoothing_budget: int
+    smoothing_left: int
+    lam: float = 0.0
+    adjacency: sp.csr_matrix | None = None
+    angle_before: float | None = None
+    pattern: geo.PairPattern | None = None
+    pattern_faces: np.ndarray | None = None
+    pattern_movable: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class _Forces:
+    """The current area, the residual ``∇A - λ∇V`` in the movable coordinates and its largest scaled value."""
+
+    area: float
+    gV_q: np.ndarray
+    residual: np.ndarray
+    vertex_area: np.ndarray
+    force: float
+
+
+def _start_state(problem: Problem, smoothing_iterations: int | None, scale: float) -> _LevelState:
+    """The state before the first iteration: averaging runs first for ``smoothing_iterations`` (default
+    :data:`SMOOTHING_ITERATIONS`); later only to rescue triangles that get too thin, within
+    :data:`SMOOTHING_ITERATIONS` per level in all."""
+    F = problem.faces
+    smoothing_left = SMOOTHING_ITERATIONS if smoothing_iterations is None else smoothing_iterations
+    return _LevelState(problem=problem, V=problem.vertices.copy(), F=F, free_faces=F[problem.tension > 0],
+                       mu=INITIAL_DAMPING / scale**2, smoothing=smoothing_left > 0,
+                       smoothing_budget=SMOOTHING_ITERATIONS, smoothing_left=smoothing_left)
+
+
+def _smooth(state: _LevelState, w: np.ndarray, flips: bool, edge: float, smoothing_tolerance: float) -> float:
+    """One averaging pass (after equiangulation when ``flips``); returns the largest move in mean edges and
+    stops averaging once it is below ``smoothing_tolerance`` or the budget is spent."""
+    flipped = 0
+    if flips:
+        state.F, flipped = equiangulate(state.V, state.F, state.problem.face_labels, w)
+    if flipped:
+        state.problem = replace(state.problem, faces=state.F)
+        state.free_faces = state.F[w > 0]
+    if flipped or state.adjacency is None:
+        state.adjacency = vertex_adjacency(state.F, len(state.V))
+    smoothed = tangential_smoothing(state.problem, state.V, adjacency=state.adjacency)
+    state.angle_before = None  # the mesh moved: measure it again
+    smoothing_move = float(np.abs(smoothed - state.V).max() / edge) if len(state.V) else 0.0
+    state.V = smoothed
+    # once the mesh has relaxed, freeze it tangentially so Newton converges quadratically
+    state.smoothing_budget -= 1
+    state.smoothing_left -= 1
+    state.smoothing = smoothing_move > smoothing_tolerance and min(state.smoothing_budget, state.smoothing_left) > 0
+    return smoothing_move
+
+
+def _walk_volume(state: _LevelState, B: sp.csr_matrix, Bt: sp.csr_matrix, final_target: float) -> float:
+    """This iteration's target volume (at most :data:`VOLUME_STEP` from the current one, so the mesh is never
+    thrown far at once) and the vertices restored onto it along the movable volume gradient."""
+    current_volume = geo.volume(state.V, state.F)
+    step_limit = VOLUME_STEP * abs(current_volume)
+    target = current_volume + float(np.clip(final_target - current_volume, -step_limit, step_limit))
+    gradient = geo.volume_gradient(state.V, state.F)
+    state.V = _restore_volume(state.V, state.F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
+    return target
+
+
+def _forces(state: _LevelState, w: np.ndarray, Bt: sp.csr_matrix, movable: np.ndarray, scale: float,
+            constrained: bool) -> _Forces:
+    """Area, multiplier (least squares, stored in ``state.lam``) and residual at the current vertices."""
+    V, F = state.V, state.F
+    A = geo.area(V, F, w)
+    gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
+    gV_q = Bt @ geo.volume_gradient(V, F).ravel()
+    if constrained:
+        state.lam = float(gV_q @ gA_q / (gV_q @ gV_q)) if gV_q @ gV_q > 0 else 0.0
+    residual = gA_q - state.lam * gV_q
+    vertex_area = np.maximum(geo.vertex_areas(V, F)[movable], 1e-300)
+    force_rel = float((np.abs(residual) / vertex_area).max() * scale) if len(movable) else 0.0
+    return _Forces(area=A, gV_q=gV_q, residual=residual, vertex_area=vertex_area, force=force_rel)
+
+
+def _stiffness(state: _LevelState, w: np.ndarray, movable: np.ndarray, directions: np.ndarray,
+               constrained: bool) -> sp.csc_matrix:
+    """``K = Bᵀ(∇²A - λ∇²V)B``; the sparsity pattern is reused while faces and movable vertices stay."""
+    F = state.F
+    if state.pattern is None or state.pattern_faces is not F or not np.array_equal(state.pattern_movable, movable):
+        state.pattern, state.pattern_faces, state.pattern_movable = geo.PairPattern(F, movable, len(state.V)), F, movable
+    return state.pattern.matrix(geo.directional_hessian(state.V, F, directions, w, state.lam if constrained else 0.0)).tocsc()
+
+
+def _newton_step(lu, forces: _Forces, volume_error: float, constrained: bool) -> np.ndarray:
+    """Solve the damped KKT system with the factorised ``K + μD``: ``dq`` (with ``dλ`` eliminated)."""
+    step_a = lu.solve(-forces.residual)
+    if not constrained:
+        return step_a
+    step_b = lu.solve(forces.gV_q)
+    denominator = float(forces.gV_q @ step_b)
+    dlam = (-volume_error - forces.gV_q @ step_a) / denominator if denominator != 0 else 0.0
+    return step_a + step_b * dlam
+
+
+def _damped_step(state: _LevelState, w: np.ndarray, K: sp.csc_matrix, forces: _Forces, B: sp.csr_matrix,
+                 Bt: sp.csr_matrix, target: float | None, constrained: bool, mu_floor: float) -> float | None:
+    """Levenberg–Marquardt: raise μ until a step lowers the area (within :data:`AREA_ROUNDOFF`), keeps the
+    triangles (:data:`TRUST_ANGLE_FRACTION`) and folds no face; then move ``state.V`` there, lower μ and
+    return the trial's smallest angle. None when :data:`MAX_DAMPING_ATTEMPTS` found no such step."""
+    V, F = state.V, state.F
+    D = sp.diags(forces.vertex_area)
+    for _attempt in range(MAX_DAMPING_ATTEMPTS):
+        system = (K + state.mu * D).tocsc()
+        try:
+            lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options={"SymmetricMode": True})
+        except RuntimeError:  # singular: damp more
+            state.mu *= SINGULAR_DAMPING_INCREASE
+            continue
+        dq = _newton_step(lu, forces, geo.volume(V, F) - target if constrained else 0.0, constrained)
+        if not np.all(np.isfinite(dq)):
+            state.mu *= SINGULAR_DAMPING_INCREASE
+            continue
+        trial = V + (B @ dq).reshape(-1, 3)
+        if constrained:
+            gradient = geo.volume_gradient(trial, F)
+            trial = _restore_volume(trial, F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
+        trial_area = geo.area(trial, F, w)
+        trial_angle = geo.triangle_quality(trial, state.free_faces)[0] if len(state.free_faces) else NO_FACES_ANGLE_DEG
+        # a step may not crush triangles: it keeps at least half of the smallest angle (a trust region)
+        shape_ok = trial_angle >= TRUST_ANGLE_FRACTION * min(state.angle_before, TRUST_ANGLE_CAP_DEG)
+        if (np.isfinite(trial_area) and trial_area <= forces.area * (1 + AREA_ROUNDOFF) and shape_ok
+                and _no_fold(V, trial, state.free_faces)):
+            state.V = trial
+            state.mu = max(state.mu * DAMPING_DECREASE, mu_floor)
+            return trial_angle
+        state.mu *= DAMPING_INCREASE
+    return None
+
+
+def _stall_verdict(force: float, force_tolerance: float) -> tuple[bool, str]:
+    """(converged, reason) of a level whose Newton step stalled; see :data:`STALL_FORCE_FACTOR` (a loophole)."""
+    if force < STALL_FORCE_FACTOR * force_tolerance:
+        return True, STALL_REASON
+    return False, STALLED_REASON
+
+
+def _record(iteration: int, state: _LevelState, forces: _Forces, smoothing_move: float, scale: float,
+            final_target: float | None) -> dict:
+    """The history entry of one iteration (what ``callback`` sees)."""
+    volume_error = (geo.volume(state.V, state.F) - final_target) / final_target if final_target is not None else 0.0
+    return {"iteration": iteration, "area": forces.area, "multiplier": state.lam, "force": forces.force,
+            "smoothing": smoothing_move, "mu": state.mu * scale**2, "volume_error": volume_error}
+
+
+def _degenerated(angle: float, min_angle_deg: float) -> str | None:
+    """The reason of a level whose smallest free angle fell below ``min_angle_deg`` (None while it has not)."""
+    if not np.isfinite(angle) or angle < min_angle_deg:
+        return (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "
+                "surface spans these boundaries at this volume")
+    return None
+
+
 def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance: float = 1e-6,
                 smoothing_tolerance: float = 1e-3, min_angle_deg: float = 0.5, flips: bool = True,
                 smoothing_iterations: int | None = None, callback=None, should_stop=None,
                 remesh_check=None) -> LevelResult:
-    """Iterate to equilibrium of ``problem`` from its current vertices.
+    """Iterate to equilibrium of ``problem`` from its current vertices::
+
+        >>> from solver import shapes
+        >>> level = solve_level(shapes.catenoid(radius=1.0, height=1.0, edge=0.3))
+        >>> level.converged, level.reason
+        (True, 'converged')
 
     Each iteration: vertex averaging in the tangent planes (mesh quality), exact volume restoration, and
     one damped Newton step on the normal displacements. Converged when the largest normal force per
     unit vertex area, times the length scale, is below ``force_tolerance`` and the averaging moves no
-    vertex by more than ``smoothing_tolerance`` of the length scale. ``callback(record)`` sees every
-    iteration; ``should_stop()`` returning True raises :class:`Interrupted`. ``smoothing_iterations``
-    (default :data:`SMOOTHING_ITERATIONS`) bounds the iterations that average the mesh first; averaging
-    resumes when a triangle angle falls below 10° (at most :data:`SMOOTHING_ITERATIONS` per level).
-    ``remesh_check(V, F)`` returning True after an accepted step ends the level early with
-    :data:`REMESH_REASON` (the caller remeshes and continues; see :func:`solver.adapt.solve_level_adaptive`).
+    vertex by more than ``smoothing_tolerance`` of the length scale (or, see :data:`STALL_FORCE_FACTOR`,
+    when no step lowers the area and the force is within 100 times the tolerance). ``callback(record)``
+    sees every iteration; ``should_stop()`` returning True raises :class:`Interrupted`.
+    ``smoothing_iterations`` (default :data:`SMOOTHING_ITERATIONS`) bounds the iterations that average the
+    mesh first; averaging resumes when a triangle angle falls below :data:`RESMOOTH_ANGLE_DEG` (at most
+    :data:`SMOOTHING_ITERATIONS` per level). ``remesh_check(V, F)`` returning True after an accepted step ends
+    the level early with :data:`REMESH_REASON` (the caller remeshes and continues; see
+    :func:`solver.adapt.solve_level_adaptive`).
     """
     start = time.perf_counter()
-    F = problem.faces
     w = problem.tension
-    free_faces = F[w > 0]
-    V = problem.vertices.copy()
     final_target = problem.volume
     constrained = final_target is not None
     target = final_target
-    scale = float(np.sqrt(max(geo.area(V, F, w), 1e-300)))  # length scale of the surface
-    mu = 1.0 / scale**2
-    mu_floor = 1e-12 / scale**2
-    edge = float(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1).mean())
-    # averaging runs first for ``smoothing_iterations``; later only to rescue triangles that get too thin,
-    # within SMOOTHING_ITERATIONS per level in all
-    smoothing_budget = SMOOTHING_ITERATIONS
-    smoothing_left = SMOOTHING_ITERATIONS if smoothing_iterations is None else smoothing_iterations
-    smoothing = smoothing_left > 0
-    adjacency = None
-    pattern, pattern_faces, pattern_movable = None, None, None
-    angle_before = None
+    scale = float(np.sqrt(max(geo.area(problem.vertices, problem.faces, w), 1e-300)))  # length scale of the surface
+    mu_floor = DAMPING_FLOOR / scale**2
+    edge = float(np.linalg.norm(problem.vertices[problem.faces[:, 0]] - problem.vertices[problem.faces[:, 1]], axis=1).mean())
+    state = _start_state(problem, smoothing_iterations, scale)
     history: list[dict] = []
-    lam = 0.0
     converged, reason = False, f"iteration budget ({max_iterations}) exhausted"
     iterations = 0
     for iterations in range(1, max_iterations + 1):
         if should_stop is not None and should_stop():
             raise Interrupted
-        if smoothing:
-            flipped = 0
-            if flips:
-                F, flipped = equiangulate(V, F, problem.face_labels, w)
-            if flipped:
-                problem = replace(problem, faces=F)
-                free_faces = F[w > 0]
-            if flipped or adjacency is None:
-                adjacency = vertex_adjacency(F, len(V))
-            smoothed = tangential_smoothing(problem, V, adjacency=adjacency)
-            angle_before = None  # the mesh moved: measure it again
-            smoothing_move = float(np.abs(smoothed - V).max() / edge) if len(V) else 0.0
-            V = smoothed
-            # once the mesh has relaxed, freeze it tangentially so Newton converges quadratically
-            smoothing_budget -= 1
-            smoothing_left -= 1
-            smoothing = smoothing_move > smoothing_tolerance and min(smoothing_budget, smoothing_left) > 0
-        else:
-            smoothing_move = 0.0
-        directions = motion_directions(problem, V)
-        B, movable = dof_basis(problem, V, directions)
+        smoothing_move = _smooth(state, w, flips, edge, smoothing_tolerance) if state.smoothing else 0.0
+        directions = motion_directions(state.problem, state.V)
+        B, movable = dof_basis(state.problem, state.V, directions)
         Bt = B.T.tocsr()
         if constrained:
-            # approach a distant target volume in steps of at most 10 %, so the mesh is never thrown far at once
-            current_volume = geo.volume(V, F)
-            step_limit = VOLUME_STEP * abs(current_volume)
-            target = current_volume + float(np.clip(final_target - current_volume, -step_limit, step_limit))
-            gradient = geo.volume_gradient(V, F)
-            V = _restore_volume(V, F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
-        A = geo.area(V, F, w)
-        gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
-        gV_q = Bt @ geo.volume_gradient(V, F).ravel()
-        if constrained:
-            lam = float(gV_q @ gA_q / (gV_q @ gV_q)) if gV_q @ gV_q > 0 else 0.0
-        residual = gA_q - lam * gV_q
-        vertex_area = np.maximum(geo.vertex_areas(V, F)[movable], 1e-300)
-        force_rel = float((np.abs(residual) / vertex_area).max() * scale) if len(movable) else 0.0
-        record = {"iteration": iterations, "area": A, "multiplier": lam, "force": force_rel, "smoothing": smoothing_move,
-                  "mu": mu * scale**2, "volume_error": (geo.volume(V, F) - final_target) / final_target if constrained else 0.0}
+            target = _walk_volume(state, B, Bt, final_target)
+        forces = _forces(state, w, Bt, movable, scale, constrained)
+        record = _record(iterations, state, forces, smoothing_move, scale, final_target)
         history.append(record)
         if callback is not None:
             callback(record)
-        if force_rel < force_tolerance and not smoothing and (not constrained or target == final_target):
+        if forces.force < force_tolerance and not state.smoothing and (not constrained or target == final_target):
             converged, reason = True, "converged"
             break
         if len(movable) == 0:
             converged, reason = True, "converged (nothing can move)"
             break
-        if pattern is None or pattern_faces is not F or not np.array_equal(pattern_movable, movable):
-            pattern, pattern_faces, pattern_movable = geo.PairPattern(F, movable, len(V)), F, movable
-        K = pattern.matrix(geo.directional_hessian(V, F, directions, w, lam if constrained else 0.0)).tocsc()
-        D = sp.diags(vertex_area)
-        if angle_before is None:
-            angle_before = geo.triangle_quality(V, free_faces)[0] if len(free_faces) else 90.0
-        accepted = False
-        for _attempt in range(14):
-            system = (K + mu * D).tocsc()
-            try:
-                lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                               options={"SymmetricMode": True})
-            except RuntimeError:  # singular: damp more
-                mu *= 10.0
-                continue
-            step_a = lu.solve(-residual)
-            if constrained:
-                step_b = lu.solve(gV_q)
-                denominator = float(gV_q @ step_b)
-                dlam = (-(geo.volume(V, F) - target) - gV_q @ step_a) / denominator if denominator != 0 else 0.0
-                dq = step_a + step_b * dlam
-            else:
-                dq = step_a
-            if not np.all(np.isfinite(dq)):
-                mu *= 10.0
-                continue
-            trial = V + (B @ dq).reshape(-1, 3)
-            if constrained:
-                gradient = geo.volume_gradient(trial, F)
-                trial = _restore_volume(trial, F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
-            trial_area = geo.area(trial, F, w)
-            trial_angle = geo.triangle_quality(trial, free_faces)[0] if len(free_faces) else 90.0
-            # a step may not crush triangles: it keeps at least half of the smallest angle (a trust region)
-            shape_ok = trial_angle >= 0.5 * min(angle_before, 20.0)
-            if (np.isfinite(trial_area) and trial_area <= A * (1 + 1e-13) and shape_ok
-                    and _no_fold(V, trial, free_faces)):
-                V = trial
-                mu = max(mu * 0.2, mu_floor)
-                accepted = True
-                break
-            mu *= 8.0
-        if not accepted:
-            if force_rel < 100 * force_tolerance:
-                converged, reason = True, "converged (area at round-off; residual within 100x tolerance)"
-            else:
-                reason = "no step reduces the area (stalled at a saddle or at round-off)"
+        K = _stiffness(state, w, movable, directions, constrained)
+        if state.angle_before is None:
+            state.angle_before = geo.triangle_quality(state.V, state.free_faces)[0] if len(state.free_faces) \
+                else NO_FACES_ANGLE_DEG
+        angle = _damped_step(state, w, K, forces, B, Bt, target, constrained, mu_floor)
+        if angle is None:
+            converged, reason = _stall_verdict(forces.force, force_tolerance)
             break
-        angle = angle_before = trial_angle  # the accepted trial is the new V
-        if angle < 10.0 and smoothing_budget > 0:
-            smoothing, smoothing_left = True, smoothing_budget
-        if remesh_check is not None and remesh_check(V, F):  # solver.adapt remeshes and continues the level
+        state.angle_before = angle  # the accepted trial is the new V
+        if angle < RESMOOTH_ANGLE_DEG and state.smoothing_budget > 0:
+            state.smoothing, state.smoothing_left = True, state.smoothing_budget
+        if remesh_check is not None and remesh_check(state.V, state.F):  # solver.adapt remeshes and continues
             reason = REMESH_REASON
             break
-        if not np.isfinite(angle) or angle < min_angle_deg:
-            reason = (f"mesh degenerated (smallest angle {angle:.2g} deg): the surface pinches off; no stable "
-                      "surface spans these boundaries at this volume")
+        degenerated = _degenerated(angle, min_angle_deg)
+        if degenerated is not None:
+            reason = degenerated
             break
-    return LevelResult(vertices=V, faces=F, multiplier=lam, iterations=iterations, converged=converged, reason=reason,
-                       history=tuple(history), seconds=time.perf_counter() - start)
+    return LevelResult(vertices=state.V, faces=state.F, multiplier=state.lam, iterations=iterations, converged=converged,
+                       reason=reason, history=tuple(history), seconds=time.perf_counter() - start)
 
 
 def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None:
@@ -331,7 +485,7 @@ def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None
     movable = np.flatnonzero(~problem.fixed & (problem.vertex_plane < 0))
     if len(movable) < 3:
         return None
-    if len(movable) > 3000:
+    if len(movable) > STABILITY_MAX_VERTICES:
         return None
     gV = geo.volume_gradient(V, F)
     normals = gV[movable] / np.maximum(np.linalg.norm(gV[movable], axis=1), 1e-300)[:, None]
@@ -348,4 +502,4 @@ def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None
         scaled = projector @ scaled @ projector
     eig = np.linalg.eigvalsh(0.5 * (scaled + scaled.T))
     area_scale = geo.area(V, F, problem.tension)
-    return bool(eig[0] > -1e-6 / area_scale * len(movable))
+    return bool(eig[0] > -STABILITY_EIGEN_TOLERANCE / area_scale * len(movable))

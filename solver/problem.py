@@ -2,7 +2,7 @@
 
 Everything is plain arrays plus small frozen value objects, so a problem can be built by hand::
 
-    >>> circle = Circle.make(center=(0, 0, 0), normal=(0, 0, 1), radius=1.0)
+    >>> circle = Circle.make(center=(0, 0, 0), normal=(0, 0, 1), radius=1.0, e1=(1, 0, 0))
     >>> circle.point(0.0).round(6).tolist()
     [1.0, 0.0, 0.0]
 """
@@ -117,15 +117,87 @@ class Problem:
                        volume=None if self.volume is None else self.volume * factor ** 3)
 
     def check(self) -> None:
-        """Raise ValueError when the arrays disagree or a pinned vertex is off its circle."""
-        n = len(self.vertices)
-        for name in ("fixed", "vertex_circle", "vertex_angle", "vertex_plane"):
-            if len(getattr(self, name)) != n:
-                raise ValueError(f"{name}: expected {n} entries")
-        if len(self.face_labels) != len(self.faces):
-            raise ValueError("face_labels: expected one per face")
-        on = np.flatnonzero(self.vertex_circle >= 0)
-        for i in on:
-            target = self.circles[self.vertex_circle[i]].point(self.vertex_angle[i])
-            if np.linalg.norm(target - self.vertices[i]) > 1e-9 * max(1.0, np.abs(self.vertices).max()):
-                raise ValueError(f"vertex {i} is not on circle {self.vertex_circle[i]}")
+        """Raise :class:`MeshError` unless the problem is a valid mesh (see :func:`check_mesh`)."""
+        check_mesh(self)
+
+
+CIRCLE_TOLERANCE = 1e-9
+"""How far (relative to the mesh's largest coordinate, at least 1) a pinned vertex may lie from its circle by
+default. Builders place pinned vertices with ``Circle.point``, so they are off by round-off only; 1e-9 leaves
+room for coordinates that went through a file or a transform and still catches a vertex moved by 1e-7."""
+PLANE_TOLERANCE = 1e-9
+"""How far (relative, as :data:`CIRCLE_TOLERANCE`) a sliding vertex may lie from its plane."""
+
+
+class MeshError(ValueError):
+    """A :class:`Problem` whose mesh or per-vertex arrays are inconsistent; the message says what is wrong."""
+
+
+def _check_arrays(problem: Problem) -> None:
+    n = len(problem.vertices)
+    for name in ("fixed", "vertex_circle", "vertex_angle", "vertex_plane"):
+        if len(getattr(problem, name)) != n:
+            raise MeshError(f"{name}: expected {n} entries (one per vertex), got {len(getattr(problem, name))}")
+    if len(problem.face_labels) != len(problem.faces):
+        raise MeshError(f"face_labels: expected one per face ({len(problem.faces)}), got {len(problem.face_labels)}")
+    F = problem.faces
+    if len(F) and not np.all((F >= 0) & (F < n)):
+        raise MeshError(f"faces: a vertex index outside 0..{n - 1}")
+    if np.any(problem.vertex_circle >= len(problem.circles)):
+        raise MeshError(f"vertex_circle: an index beyond the {len(problem.circles)} circles")
+    if np.any(problem.vertex_plane >= len(problem.planes)):
+        raise MeshError(f"vertex_plane: an index beyond the {len(problem.planes)} planes")
+
+
+def _check_faces(F: np.ndarray) -> None:
+    if not len(F):
+        return
+    degenerate = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    if degenerate.any():
+        raise MeshError(f"face {int(np.flatnonzero(degenerate)[0])} is degenerate (a repeated vertex)")
+    if len(np.unique(np.sort(F, axis=1), axis=0)) != len(F):
+        raise MeshError("faces: a face is repeated")
+    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    # manifold first: three faces on one edge always traverse it twice in one direction as well
+    _, counts = np.unique(np.sort(directed, axis=1), axis=0, return_counts=True)
+    if counts.max() > 2:
+        raise MeshError("faces: a non-manifold edge (more than two faces)")
+    if len(np.unique(directed, axis=0)) != len(directed):
+        raise MeshError("faces: an edge is traversed twice in one direction (inconsistent orientation)")
+
+
+def _check_constraints(problem: Problem, circle_tolerance: float) -> None:
+    V = problem.vertices
+    scale = max(1.0, float(np.abs(V).max())) if len(V) else 1.0
+    for c, circle in enumerate(problem.circles):
+        ids = np.flatnonzero(problem.vertex_circle == c)
+        if not len(ids):
+            continue
+        off = np.linalg.norm(circle.point(problem.vertex_angle[ids]) - V[ids], axis=1)
+        bad = ids[~(off <= circle_tolerance * scale)]
+        if len(bad):
+            raise MeshError(f"vertex {int(bad[0])} is not on circle {c} (off by {off[ids == bad[0]][0]:.3g})")
+        loose = ids[~problem.fixed[ids]]
+        if len(loose):
+            raise MeshError(f"circle vertex {int(loose[0])} is not fixed (pinned vertices must be)")
+    for k, plane in enumerate(problem.planes):
+        ids = np.flatnonzero(problem.vertex_plane == k)
+        off = np.abs((V[ids] - np.asarray(plane.point)) @ np.asarray(plane.normal, float))
+        bad = ids[~(off <= PLANE_TOLERANCE * scale)]
+        if len(bad):
+            raise MeshError(f"sliding vertex {int(bad[0])} is off plane {k}")
+
+
+def check_mesh(problem: Problem, circle_tolerance: float = CIRCLE_TOLERANCE) -> None:
+    """Raise :class:`MeshError` (a ``ValueError``) naming the first thing wrong with ``problem``: per-vertex
+    and per-face arrays of the wrong length, vertex indices out of range, a degenerate or repeated face, an
+    edge traversed twice in one direction (inconsistent orientation) or shared by more than two faces, a
+    pinned vertex off its circle (by more than ``circle_tolerance`` relative) or not fixed, a sliding vertex
+    off its plane. The one validator of the solver (``Problem.check`` calls it; so do the remeshing tests)::
+
+        >>> from solver import shapes
+        >>> check_mesh(shapes.catenoid(radius=1.0, height=1.0, edge=0.5))      # valid: returns None
+    """
+    _check_arrays(problem)
+    _check_faces(np.asarray(problem.faces))
+    _check_constraints(problem, circle_tolerance)

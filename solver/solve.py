@@ -18,10 +18,11 @@ import numpy as np
 
 from solver import geometry as geo
 from solver.adapt import solve_level_adaptive
-from solver.newton import SMOOTHING_ITERATIONS, solve_level, stability, vertex_mean_curvature
+from solver.newton import SMOOTHING_ITERATIONS, LevelResult, solve_level, stability, vertex_mean_curvature
 from solver.problem import Problem
 from solver.refine import refine
 from solver.result import INNER, OUTER, SolveResult
+from solver.richardson import extrapolate
 from solver.settings import SolverSettings
 
 Progress = Callable[[str, dict], None]
@@ -37,18 +38,8 @@ level that fails this way is solved again from its refined start with averaging 
 sliding boundaries need it at level 1)."""
 MAX_FACES = 800_000
 """No automatic refinement beyond this many faces (about 1.5 GB of solver memory)."""
-
-
-def _extrapolate(values: list[float]) -> tuple[float, float]:
-    """Richardson extrapolation for an O(h²) quantity on halving meshes: (estimate, error estimate)."""
-    if len(values) == 1:
-        return values[0], math.inf
-    fine, coarse = values[-1], values[-2]
-    estimate = fine + (fine - coarse) / 3.0
-    if len(values) >= 3:
-        previous = coarse + (coarse - values[-3]) / 3.0
-        return estimate, abs(estimate - previous)
-    return estimate, abs(fine - coarse) / 3.0
+FACES_PER_REFINEMENT = 4
+"""Midpoint refinement splits every face in four: the next level's face count, for :data:`MAX_FACES`."""
 
 
 def cavity_volume(problem: Problem, V: np.ndarray, label: int = INNER) -> float:
@@ -106,6 +97,70 @@ def _away_from_rings(problem: Problem, V: np.ndarray, margin: float) -> np.ndarr
     return distance > margin
 
 
+def _solve_one_level(start: Problem, level: int, settings: SolverSettings, report: Callable[[dict], None],
+                     should_stop: Callable[[], bool] | None, min_angle_deg: float) -> tuple[Problem, LevelResult, float, int]:
+    """Solve one level from ``start``: ``(problem at the solution, level result, seconds, iterations)``.
+
+    solver.adapt remeshes a level whose mesh degenerates or stretches, then continues it; a refined level
+    keeps its parent's connectivity (no flips) unless it has to be remeshed, and is first tried without
+    averaging (:data:`REFINED_SMOOTHING_ITERATIONS`); when that fails it is solved again from ``start`` with
+    averaging. The seconds and iterations count both attempts; the level result's own only the last."""
+    current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
+                                                 should_stop=should_stop, min_angle_deg=min_angle_deg,
+                                                 flips=level == 0, smoothing_iterations=None if level == 0
+                                                 else REFINED_SMOOTHING_ITERATIONS)
+    seconds, iterations = level_result.seconds, 0
+    if not level_result.converged and level and REFINED_SMOOTHING_ITERATIONS < SMOOTHING_ITERATIONS:
+        # the fast path (no averaging) failed: the same level again from its refined start, averaged
+        iterations += level_result.iterations
+        current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations,
+                                                     callback=report, should_stop=should_stop,
+                                                     min_angle_deg=min_angle_deg, flips=False)
+        seconds += level_result.seconds
+    return current, level_result, seconds, iterations + level_result.iterations
+
+
+def _enough_levels(areas: list[float], level: int, levels: int, faces: int, tolerance: float) -> bool:
+    """After ``level`` levels (at least ``levels``): True when the extrapolated area meets ``tolerance``, or no
+    further level is allowed (:data:`EXTRA_LEVELS`, :data:`MAX_FACES` for the next, 4× finer mesh)."""
+    estimate, error = extrapolate(areas)
+    return (len(areas) < 2 or error / abs(estimate) <= tolerance or level >= levels + EXTRA_LEVELS
+            or FACES_PER_REFINEMENT * faces > MAX_FACES)
+
+
+def _verdict(level_result: LevelResult, areas: list[float], area_best: float, area_error: float,
+             tolerance: float) -> tuple[bool, str]:
+    """(converged, reason) of a solve: every level converged and the estimated area error within tolerance."""
+    relative_error = area_error / abs(area_best) if area_best else math.inf
+    if not level_result.converged:
+        return False, f"level {len(areas) - 1}: {level_result.reason}"
+    if len(areas) < 2:
+        return level_result.converged, "converged (single level: no error estimate)"
+    if relative_error > tolerance:
+        return False, (f"estimated area error {relative_error:.2g} exceeds the tolerance "
+                       f"{tolerance:g}; use more levels or a finer edge length")
+    return True, f"converged (estimated relative area error {relative_error:.1e})"
+
+
+def _surface_measures(current: Problem) -> dict:
+    """The SolveResult fields measured on the finest mesh: per-vertex H and its spread, the wall thickness
+    (shells) and inflation cavity, and the free areas per label (not yet scaled to the extrapolated area)."""
+    V, F, labels = current.vertices, current.faces, current.face_labels
+    vertex_H = vertex_mean_curvature(current, V)
+    free_H = vertex_H[np.isfinite(vertex_H)]
+    spread = float(free_H.max() - free_H.min()) if len(free_H) else 0.0
+    thickness = wall_thickness(current, V)
+    extras = {}
+    if thickness is not None:
+        inner_ids = np.unique(F[labels == INNER])
+        values = thickness[inner_ids]
+        extras = {"thickness_min": float(values.min()), "thickness_max": float(values.max()),
+                  "thickness_mean": float(values.mean()), "vertex_thickness": thickness,
+                  "inflation_volume": cavity_volume(current, V)}
+    free_area = {label: geo.area(V, F[labels == label]) for label in (OUTER, INNER)}
+    return {"vertex_H": vertex_H, "spread": spread, "extras": extras, "free_area": free_area}
+
+
 def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: int | None = None,
           progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
           min_angle_deg: float = 0.5) -> SolveResult:
@@ -122,7 +177,6 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
     iterations = 0
     stable = None
     current = problem
-    level_result = None
     level = 0
     while True:
         if level:
@@ -133,22 +187,9 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
             if progress is not None:
                 progress("iteration", {"level": level, "levels": levels, **record})
 
-        # solver.adapt remeshes a level whose mesh degenerates or stretches, then continues it; a refined
-        # level keeps its parent's connectivity (no flips) unless it has to be remeshed
-        start = current
-        current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
-                                                     should_stop=should_stop, min_angle_deg=min_angle_deg,
-                                                     flips=level == 0, smoothing_iterations=None if level == 0
-                                                     else REFINED_SMOOTHING_ITERATIONS)
-        seconds = level_result.seconds
-        if not level_result.converged and level and REFINED_SMOOTHING_ITERATIONS < SMOOTHING_ITERATIONS:
-            # the fast path (no averaging) failed: the same level again from its refined start, averaged
-            iterations += level_result.iterations
-            current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations,
-                                                         callback=report, should_stop=should_stop,
-                                                         min_angle_deg=min_angle_deg, flips=False)
-            seconds += level_result.seconds
-        iterations += level_result.iterations
+        current, level_result, seconds, spent = _solve_one_level(current, level, settings, report, should_stop,
+                                                                 min_angle_deg)
+        iterations += spent
         area_now = geo.area(current.vertices, current.faces, current.tension)
         areas.append(area_now)
         multipliers.append(level_result.multiplier)
@@ -162,48 +203,37 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
         if not level_result.converged:
             break
         level += 1
-        if level >= levels:
-            # the tolerance decides: refine further (within a mesh budget) while the estimate misses it
-            estimate, error = _extrapolate(areas)
-            if (len(areas) < 2 or error / abs(estimate) <= settings.tolerance or level >= levels + EXTRA_LEVELS
-                    or 4 * len(current.faces) > MAX_FACES):
-                break
-    assert level_result is not None
-    V, F = current.vertices, current.faces
-    area_best, area_error = _extrapolate(areas)
-    multiplier_best, _ = _extrapolate(multipliers)
-    relative_error = area_error / abs(area_best) if area_best else math.inf
-    if not level_result.converged:
-        converged, reason = False, f"level {len(areas) - 1}: {level_result.reason}"
-    elif len(areas) < 2:
-        converged, reason = level_result.converged, "converged (single level: no error estimate)"
-    elif relative_error > settings.tolerance:
-        converged, reason = False, (f"estimated area error {relative_error:.2g} exceeds the tolerance "
-                                    f"{settings.tolerance:g}; use more levels or a finer edge length")
-    else:
-        converged, reason = True, f"converged (estimated relative area error {relative_error:.1e})"
-    vertex_H = vertex_mean_curvature(current, V)
-    free_H = vertex_H[np.isfinite(vertex_H)]
-    spread = float(free_H.max() - free_H.min()) if len(free_H) else 0.0
-    labels = current.face_labels
-    thickness = wall_thickness(current, V)
-    extras = {}
-    if thickness is not None:
-        inner_ids = np.unique(F[labels == INNER])
-        values = thickness[inner_ids]
-        extras = {"thickness_min": float(values.min()), "thickness_max": float(values.max()),
-                  "thickness_mean": float(values.mean()), "vertex_thickness": thickness,
-                  "inflation_volume": cavity_volume(current, V)}
-    free_area = {label: geo.area(V, F[labels == label]) for label in (OUTER, INNER)}
+        # the tolerance decides: refine further (within a mesh budget) while the estimate misses it
+        if level >= levels and _enough_levels(areas, level, levels, len(current.faces), settings.tolerance):
+            break
+    area_best, area_error = extrapolate(areas)
+    multiplier_best, _ = extrapolate(multipliers)
+    converged, reason = _verdict(level_result, areas, area_best, area_error, settings.tolerance)
+    measures = _surface_measures(current)
+    free_area = measures["free_area"]
     scale = area_best / areas[-1] if areas[-1] else 1.0
+    V, F = current.vertices, current.faces
     return SolveResult(
-        converged=converged, reason=reason, vertices=V, faces=F, face_labels=labels,
+        converged=converged, reason=reason, vertices=V, faces=F, face_labels=current.face_labels,
         area=float(area_best if len(areas) > 1 else areas[-1]),
         area_outer=float(free_area[OUTER] * scale), area_inner=float(free_area[INNER] * scale),
-        volume=geo.volume(V, F), mean_curvature=0.5 * float(multiplier_best), mean_curvature_spread=spread,
-        vertex_mean_curvature=vertex_H, iterations=iterations, seconds=time.perf_counter() - started,
+        volume=geo.volume(V, F), mean_curvature=0.5 * float(multiplier_best), mean_curvature_spread=measures["spread"],
+        vertex_mean_curvature=measures["vertex_H"], iterations=iterations, seconds=time.perf_counter() - started,
         stable=stable, area_extrapolated=float(area_best) if len(areas) > 1 else None,
-        target_volume=problem.volume, levels=tuple(records), history=tuple(history), **extras)
+        target_volume=problem.volume, levels=tuple(records), history=tuple(history), **measures["extras"])
+
+
+START_ATTEMPTS = 4
+"""Solves :func:`closing_volume` tries at its start volume, shrinking it by :data:`START_SHRINK` after each
+failure, before giving up (a box-shaped start at a volume far from its own may not converge at once)."""
+START_SHRINK = 0.7
+"""Factor on the start volume after a failed first solve of :func:`closing_volume`."""
+CLOSING_STEP = 0.8
+"""Factor per continuation step of :func:`closing_volume` while the wall is still open (20 % less volume:
+small enough for each solve to start from the previous surface, large enough to bracket in a few steps)."""
+UNIFORM_LOWER_MARGIN = 1.001
+""":func:`uniform_volume` searches from this × the closing volume: at the closing volume itself the wall
+touches (thickness 0), so its spread is not the quantity to minimise."""
 
 
 def continue_volume(problem: Problem, state: tuple[np.ndarray, np.ndarray], volume: float, **kwargs):
@@ -236,11 +266,11 @@ def closing_volume(problem: Problem, *, start_volume: float, progress: Progress 
     wall thickness changes sign, then bisect. Returns (volume, (vertices, faces) at that volume)."""
     state = (problem.vertices, problem.faces)
     volume = start_volume
-    for _ in range(4):
+    for _ in range(START_ATTEMPTS):
         level = continue_volume(problem, state, volume)
         if level.converged:
             break
-        volume *= 0.7
+        volume *= START_SHRINK
     if not level.converged:
         raise ValueError(f"volume {volume:g}: no equilibrium to start the closing-volume search ({level.reason})")
     state = _state(level)
@@ -248,7 +278,7 @@ def closing_volume(problem: Problem, *, start_volume: float, progress: Progress 
     high, high_state = (volume, state) if t > 0 else (None, None)
     low = None if t > 0 else volume
     solves = 1
-    factor = 0.8
+    factor = CLOSING_STEP
     while low is None and solves < max_solves:
         volume *= factor
         level = continue_volume(problem, state, volume)
@@ -301,7 +331,7 @@ def uniform_volume(problem: Problem, *, closing: float, closing_state: tuple[np.
         return cache[volume][0]
 
     golden = (math.sqrt(5) - 1) / 2
-    a, b = closing * 1.001, closing * upper_factor
+    a, b = closing * UNIFORM_LOWER_MARGIN, closing * upper_factor
     c, d = b - golden * (b - a), a + golden * (b - a)
     for _ in range(solves):
         if spread(c) < spread(d):

@@ -16,9 +16,11 @@ from bricks import BrickSpec, Ring
 from liquifab.solving import brick_problem, solve_brick
 from solver import SolverSettings, evolver
 from solver import geometry as geo
-from solver.adapt import check_invariants, solve_level_adaptive
+from solver.adapt import solve_level_adaptive
 from solver.newton import solve_level
+from solver.problem import check_mesh
 from solver.solve import wall_thickness
+from solver.testing import extrapolate_levels, solve_both
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 COARSE = SolverSettings(edge_length_mm=8.0, tolerance=1e-2)
@@ -58,7 +60,7 @@ def test_small_rings_used_to_cross_and_now_solve():
     assert np.nanmin(wall_thickness(problem, plain.vertices)) < 0
     remeshed, level = solve_level_adaptive(problem)
     assert level.converged, level.reason
-    check_invariants(remeshed, 1e-12)
+    check_mesh(remeshed, 1e-12)
     assert np.nanmin(wall_thickness(remeshed, remeshed.vertices)) > 0
     assert geo.volume(remeshed.vertices, remeshed.faces) == pytest.approx(60000.0, rel=1e-9)
     assert geo.area(remeshed.vertices, remeshed.faces, remeshed.tension) == pytest.approx(29848.8, rel=1e-3)
@@ -112,44 +114,25 @@ def test_small_rings_against_evolver():
 VARIETY_AREA_RTOL = 2e-4
 VARIETY_H_RTOL = 1e-3
 """The issue's default accuracy; what was measured is in each case's docstring."""
-EVOLVER_SCHEDULE = dict(coarse_iterations=1000, tiny_edge=0.8, hessian_normal=True, cycles=2, pressure_tolerance=1e-8)
 
 
 def _default_against_evolver(spec: BrickSpec):
-    import threading
-
+    """Ours with default settings and Evolver (``solver.testing.EVOLVER_BRICK_SCHEDULE``) on the same problem."""
     from liquifab.solving import brick_levels
-    from solver.solve import _extrapolate, solve
 
     settings = SolverSettings()
     levels = brick_levels(spec, settings)
     volume = None if spec.volume is None else float(spec.volume)
     problem = replace(brick_problem(spec, settings), volume=volume)
-    box: dict = {}
-
-    def run():
-        try:
-            box["evolver"] = evolver.run_evolver(problem, refine_levels=levels - 1, timeout_s=900, **EVOLVER_SCHEDULE)
-        except Exception as error:  # re-raised in the test thread
-            box["error"] = error
-
-    thread = threading.Thread(target=run)
-    thread.start()
-    ours = solve(problem, settings, levels=levels)
-    thread.join()
-    if "error" in box:
-        raise box["error"]
-    ev = box["evolver"]
+    ours, ev = solve_both(problem, levels, settings)
     assert ours.converged, ours.reason
     assert ev.converged, ev.reason
-    ev_area, _ = _extrapolate([lv["area"] for lv in ev.levels])
+    ev_area, _ = extrapolate_levels(ev.levels, "area")
     assert abs(ours.area - ev_area) / ev_area <= VARIETY_AREA_RTOL, (ours.area, ev_area)
     if volume is not None:
-        ev_H = 0.5 * _extrapolate([lv["pressure"] for lv in ev.levels])[0]
+        ev_H = 0.5 * extrapolate_levels(ev.levels, "pressure")[0]
         assert abs(ours.mean_curvature - ev_H) / abs(ev_H) <= VARIETY_H_RTOL, (ours.mean_curvature, ev_H)
     return ours, ev
-
-
 
 
 @pytest.mark.parametrize("make", [two_on_x, five_faces, four_faces_wide, sheet_five],

@@ -1,7 +1,8 @@
 """Surface Evolver bridge: the same Problems solved by Surface Evolver, checked against closed forms.
 
-References (``/work/shared/reference/benchmarks.md``, γ = 1): catenoid h = 1 between unit rings, area
-5.991797; liquid bridge R = 1, L = 2, V = 1.2 πR²L, free area 13.931751, Δp 1.168541. Measured with the
+References (``/work/shared/reference/benchmarks.md``, γ = 1; the values live in ``solver.testing``): catenoid
+h = 1 between unit rings, area 5.991797; liquid bridge R = 1, L = 2, V = 1.2 πR²L, free area 13.931751, Δp
+1.168541. Measured with the
 default schedule (24 segments per ring at level 0, each refinement halves the edges), evolver 2.70:
 
 =================  =====  ==================  ==================  =======================
@@ -26,17 +27,10 @@ from solver.evolver import EvolverFailed, EvolverNotFound, available, run_evolve
 from solver.geometry import area as np_area
 from solver.geometry import volume as np_volume
 from solver.result import CLOSURE, OUTER
+from solver.testing import BRIDGE_AREA, BRIDGE_DP, CATENOID_H1_AREA, rel
 from tests._problems import catenoid_film, half_bridge, liquid_bridge
 
 needs_evolver = pytest.mark.skipif(not available(), reason="Surface Evolver ('evolver') not on PATH")
-
-CATENOID_H1_AREA = 5.991797
-BRIDGE_AREA = 13.931751
-BRIDGE_DP = 1.168541
-
-
-def rel(x: float, ref: float) -> float:
-    return abs(x - ref) / abs(ref)
 
 
 def ring_vertices(V: np.ndarray, z: float) -> np.ndarray:

@@ -72,3 +72,17 @@ def test_simulate_cli_serves_tcp_and_logs(tmp_path):
 def test_simulate_needs_one_transport():
     result = CliRunner().invoke(app, ["simulate"])
     assert result.exit_code == 1 and "--pty or --tcp" in result.output
+
+
+def test_send_a_marlin_program_asks_the_operator_at_each_pause(tmp_path):
+    rig_cfg = RigConfig.model_validate({"firmware": {"dialect": "marlin"}})
+    write_outputs(tmp_path, rig_cfg, [REFERENCE])
+    text = (tmp_path / "rig.gcode").read_text()
+    assert text.count("@pause") == 1 and "M0 " not in text
+    rig = SimulatedRig(time_scale=SCALE, keepalive_s=0.02, ok_format="plain")
+    with RigServer(rig) as server:
+        result = CliRunner().invoke(app, ["send", server.url, str(tmp_path / "rig.gcode"), *FAST], input="\n")
+    assert result.exit_code == 0, result.output
+    assert "operator step: Remove the illumination-port plug and insert the UV source" in result.output
+    assert "operator steps 1 (marlin protocol)" in result.output
+    assert rig.dispensed[0] == 145340 and not any("M790" in entry[2] for entry in rig.log if entry[0] == "exec")

@@ -37,7 +37,7 @@ def test_class_defaults_equal_the_shipped_lab_tank_file():
     sections = {
         "serial": cfgmod.SerialConfig, "syringe": cfgmod.PumpConfig, "puncture": cfgmod.PunctureConfig,
         "uv": cfgmod.UVConfig, "cooling": cfgmod.CoolingConfig, "polymer": cfgmod.PolymerConfig,
-        "process": cfgmod.ProcessConfig, "tank": cfgmod.TankConfig,
+        "process": cfgmod.ProcessConfig, "tank": cfgmod.TankConfig, "firmware": cfgmod.FirmwareConfig,
     }
     for key, cls in sections.items():
         assert cls.model_validate(table[key]) == cls(), key

@@ -119,7 +119,7 @@ def test_refills_are_planned_for_a_volume_larger_than_the_syringe():
     big = BrickProcessInput("big", 150000.0, 80000.0, 8.0, 45.0, FACES)
     prog = plan_program(RigConfig(), [big])
     text = program_gcode(prog)
-    assert text.count("M42 P8 S255") == 2  # 150 ml from a 66 ml syringe: two refills
+    assert text.count("M42 P40 S255") == 2  # 150 ml from a 66 ml syringe: two refills
     assert prog.steps[0].polymer.refills == 2
     assert prog.dispensed_steps()[0] == round(150000.0 / (math.pi * 29.0**2 / 4) * 1600)
     # the plunger never leaves [0, stroke]

@@ -10,7 +10,6 @@ import pytest
 from solver import geometry as geo
 from solver import shapes
 from solver.adapt import (
-    check_invariants,
     collapse_short_edges,
     free_edge_length,
     mesh_quality,
@@ -18,7 +17,7 @@ from solver.adapt import (
     solve_level_adaptive,
     split_long_edges,
 )
-from solver.problem import Problem
+from solver.problem import Problem, check_mesh
 from solver.result import WETTED
 from solver.topology import edge_faces
 
@@ -50,7 +49,7 @@ def test_split_keeps_circles_orientation_and_volume(make):
     target = 0.5 * free_edge_length(p)
     q, splits = split_long_edges(p, target)
     assert splits > 0
-    check_invariants(q, 1e-12)
+    check_mesh(q, 1e-12)
     assert len(q.vertices) == len(p.vertices) + splits
     # old vertices (and their constraints) are untouched and come first
     n = len(p.vertices)
@@ -83,7 +82,7 @@ def test_collapse_keeps_pinned_vertices_and_manifold(make):
     target = 2.0 * free_edge_length(p)
     q, collapses = collapse_short_edges(p, target)
     assert collapses > 0
-    check_invariants(q, 1e-12)
+    check_mesh(q, 1e-12)
     # every pinned / fixed vertex survives, exactly where it was
     before = p.vertices[p.fixed]
     after = q.vertices[q.fixed]
@@ -108,13 +107,13 @@ def test_collapse_refuses_what_would_flip_a_normal():
     q, _ = collapse_short_edges(p, target=1.5)
     normals = geo.face_vectors(q.vertices, q.faces)
     assert np.all(normals[:, 2] > 0), "a collapse flipped a face"
-    check_invariants(q)
+    check_mesh(q, 1e-12)
 
 
 def test_remesh_reaches_target_and_keeps_constraints():
     p = _brick_start()
     q = remesh(p, 4.0)
-    check_invariants(q, 1e-12)
+    check_mesh(q, 1e-12)
     quality = mesh_quality(q)
     assert quality["min_angle"] > 20.0
     E = geo.edges_unique(q.faces[q.tension > 0])
@@ -143,7 +142,7 @@ def test_adaptive_level_reports_a_real_pinch_off():
     problem, level = solve_level_adaptive(p, max_iterations=300)
     assert not level.converged
     assert "pinch" in level.reason or "degenerat" in level.reason
-    check_invariants(problem, 1e-12)
+    check_mesh(problem, 1e-12)
 
 
 def test_brick_start_remesh_volume_restorable():

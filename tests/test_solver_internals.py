@@ -176,6 +176,89 @@ def test_check_catches_a_refined_vertex_moved_off_its_circle():
         problem.with_vertices(V).check()
 
 
+def _broken(problem, what: str):
+    """``problem`` with one defect of kind ``what``."""
+    F = problem.faces.copy()
+    if what == "degenerate":
+        F[0, 1] = F[0, 0]
+    elif what == "repeated":
+        F[1] = F[0]
+    elif what == "orientation":
+        F[0] = F[0, ::-1]
+    elif what == "range":
+        F[0, 0] = len(problem.vertices)
+    elif what == "not fixed":
+        fixed = problem.fixed.copy()
+        fixed[np.flatnonzero(problem.vertex_circle >= 0)[0]] = False
+        return replace(problem, fixed=fixed)
+    elif what == "labels":
+        return replace(problem, face_labels=problem.face_labels[:-1])
+    return replace(problem, faces=F)
+
+
+@pytest.mark.parametrize("what, message", [("degenerate", "degenerate"), ("repeated", "repeated"),
+                                           ("orientation", "orientation"), ("range", "outside"),
+                                           ("not fixed", "not fixed"), ("labels", "face_labels")])
+def test_check_mesh_raises_a_named_error_saying_what_is_wrong(what, message):
+    from solver import MeshError
+    from solver.problem import check_mesh
+
+    problem = shapes.catenoid(radius=1.0, height=1.0, edge=0.5)
+    check_mesh(problem)
+    with pytest.raises(MeshError, match=message):
+        check_mesh(_broken(problem, what))
+    with pytest.raises(ValueError, match=message):  # MeshError is a ValueError, as Problem.check's errors were
+        _broken(problem, what).check()
+
+
+def test_check_mesh_catches_a_non_manifold_edge_and_a_vertex_off_its_plane():
+    from solver import MeshError, Problem
+    from solver.problem import check_mesh
+    from tests._problems import half_bridge
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], float)
+    F = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]])
+    n = len(V)
+    fan = Problem(vertices=V, faces=F, face_labels=np.zeros(3, int), fixed=np.zeros(n, bool),
+                         vertex_circle=np.full(n, -1), vertex_angle=np.zeros(n), vertex_plane=np.full(n, -1))
+    with pytest.raises(MeshError, match="non-manifold"):
+        check_mesh(fan)
+    problem = half_bridge(n_theta=12, n_z=2)
+    V = problem.vertices.copy()
+    V[np.flatnonzero(problem.vertex_plane == 0)[0], 2] += 1e-6
+    with pytest.raises(MeshError, match="off plane 0"):
+        check_mesh(problem.with_vertices(V))
+
+
+def test_no_assert_statements_in_the_solver():
+    """Validation must survive ``python -O``: the solver raises named errors, it does not assert."""
+    import ast
+    from pathlib import Path
+
+    import solver
+
+    for path in Path(solver.__file__).parent.glob("*.py"):
+        asserts = [node.lineno for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.Assert)]
+        assert not asserts, f"{path.name}: assert at line(s) {asserts}"
+
+
+def test_richardson_helper_is_the_one_both_solvers_use():
+    import importlib
+
+    from solver import evolver
+    from solver.richardson import extrapolate, extrapolate_pair, pair_error
+
+    solve_module = importlib.import_module("solver.solve")  # ``solver.solve`` the attribute is the function
+
+    assert extrapolate([2.0]) == (2.0, math.inf)
+    assert extrapolate([1.0, 1.75]) == (2.0, 0.25)
+    estimate, error = extrapolate([0.0, 1.5, 1.875])
+    assert estimate == pytest.approx(2.0) and error == pytest.approx(0.0)
+    assert extrapolate_pair(1.0, 1.75) == 2.0 and pair_error(1.0, 1.75) == 0.25
+    assert solve_module.extrapolate is extrapolate
+    assert evolver.extrapolate_pair is extrapolate_pair and evolver.pair_error is pair_error
+
+
 # --- sign of H: positive when the surface bulges out of the liquid -------------------------------------
 
 def test_sphere_has_positive_mean_curvature():

@@ -17,7 +17,8 @@ What is compared, and why:
 LEVEL = 2 is the finest level of a default brick solve (23.5k vertices, 47k faces), so this is the
 comparison "at the finest level both reach". The two solvers run concurrently (Evolver is a subprocess).
 
-Evolver's schedule (EVOLVER_SCHEDULE) uses ``hessian_normal=True``: with the full 3D Newton
+Evolver's schedule (``solver.testing.EVOLVER_BRICK_SCHEDULE``, shared with the bench and
+tests/test_brick_variety.py) uses ``hessian_normal=True``: with the full 3D Newton
 (``hessian_normal off``, the bridge's default) the brick's Hessian is indefinite on tangential modes, the
 pressure jumps by ~0.3 % per Newton step and no level converges; the old comparison (H 7e-4 apart,
 surfaces 0.052 / 0.055 mm) measured that, not a disagreement: the old Evolver level-2 surface lies 0.051 /
@@ -50,12 +51,9 @@ surfaces are 0.012 / 0.008 mm apart (99th percentiles 0.003 / 0.005 mm): the dif
 
 from __future__ import annotations
 
-import math
-import threading
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from bricks import BrickSpec, Ring
@@ -63,7 +61,7 @@ from liquifab.solving import brick_problem
 from solver import evolver
 from solver.result import INNER, OUTER
 from solver.settings import SolverSettings
-from solver.solve import _extrapolate, solve
+from solver.testing import extrapolate_levels, hausdorff, rel, solve_both
 
 pytestmark = [pytest.mark.evolver, pytest.mark.slow,
               pytest.mark.skipif(not evolver.available(), reason="Surface Evolver ('evolver') not on PATH")]
@@ -78,12 +76,6 @@ H_RTOL_DEFAULT = 1e-3
 HAUSDORFF_MM = 0.05
 """The issue's target. Measured 0.037 (outer) and 0.026 mm (inner) at level 2, of which up to ~0.02 mm is
 discretisation (Evolver's levels 2 and 3 differ by 0.019 / 0.023 mm)."""
-EVOLVER_SCHEDULE = dict(coarse_iterations=1000, tiny_edge=0.8, hessian_normal=True, cycles=2,
-                        pressure_tolerance=1e-8)
-"""1000 conjugate-gradient steps on the box-shaped coarse start (without them Evolver's Newton stalls 8 %
-above the minimum area), tiny edges (< 0.1 × the 8 mm coarse edge, halved per level) deleted; normal-only
-Newton (converges in 3 steps per cycle, pressure to ~1e-11) and two relaxation cycles per level (the first
-leaves Δp 2e-4 / 4e-5 / 2e-5 relative from the second at levels 0 / 1 / 2). About 35 s of CPU."""
 EVOLVER_PRESSURE_RTOL = 1e-8
 """Every Evolver level must have converged: the last Newton step changes Δp by less than this."""
 
@@ -94,41 +86,10 @@ def reference_problem():
     return replace(brick_problem(spec, SolverSettings()), volume=60000.0)
 
 
-def solve_both(problem):
-    """Ours (levels 0..LEVEL) and Evolver's on ``problem``, concurrently (Evolver is a subprocess)."""
-    box: dict = {}
-
-    def run():
-        try:
-            box["evolver"] = evolver.run_evolver(problem, refine_levels=LEVEL, timeout_s=900, **EVOLVER_SCHEDULE)
-        except Exception as error:  # re-raised in the test thread
-            box["error"] = error
-
-    thread = threading.Thread(target=run)
-    thread.start()
-    ours = solve(problem, SolverSettings(), levels=LEVEL + 1)
-    thread.join()
-    if "error" in box:
-        raise box["error"]
-    return ours, box["evolver"]
-
-
 @pytest.fixture(scope="module")
 def both():
-    problem = reference_problem()
-    return solve_both(problem)
-
-
-def rel(a: float, b: float) -> float:
-    return abs(a - b) / abs(b)
-
-
-def hausdorff(V1, F1, V2, F2) -> float:
-    import igl
-
-    d12, _, _ = igl.point_mesh_squared_distance(V1[np.unique(F1)], V2, F2)
-    d21, _, _ = igl.point_mesh_squared_distance(V2[np.unique(F2)], V1, F1)
-    return math.sqrt(max(float(d12.max()), float(d21.max())))
+    """Ours (levels 0..LEVEL) and Evolver's on the reference brick, concurrently."""
+    return solve_both(reference_problem(), LEVEL + 1)
 
 
 def test_same_problem_same_meshes(both):
@@ -156,20 +117,20 @@ def test_evolver_levels_converged(both):
 
 def test_extrapolated_area_agrees(both):
     ours, ev = both
-    ev_area, _ = _extrapolate([lv["area"] for lv in ev.levels])
+    ev_area, _ = extrapolate_levels(ev.levels, "area")
     assert rel(ours.area, ev_area) <= AREA_RTOL, (ours.area, ev_area, [lv["area"] for lv in ev.levels])
 
 
 def test_mean_curvature_agrees_to_the_default_accuracy(both):
     ours, ev = both
-    ev_dp, _ = _extrapolate([lv["pressure"] for lv in ev.levels])
+    ev_dp, _ = extrapolate_levels(ev.levels, "pressure")
     assert ours.mean_curvature < 0 and ev_dp < 0  # the same sign convention: this shell is concave overall
     assert rel(ours.mean_curvature, ev_dp / 2) <= H_RTOL_DEFAULT, (ours.mean_curvature, ev_dp / 2)
 
 
 def test_mean_curvature_agrees(both):
     ours, ev = both
-    ev_dp, _ = _extrapolate([lv["pressure"] for lv in ev.levels])
+    ev_dp, _ = extrapolate_levels(ev.levels, "pressure")
     assert rel(ours.mean_curvature, ev_dp / 2) <= H_RTOL, (ours.mean_curvature, ev_dp / 2,
                                                             [lv["pressure"] / 2 for lv in ev.levels],
                                                             [lv["multiplier"] / 2 for lv in ours.levels])
@@ -210,14 +171,14 @@ def asymmetric_both():
 
     spec = load_project(Path(__file__).resolve().parent.parent / "examples" / "asymmetric-brick.toml").bricks[0].spec
     problem = replace(brick_problem(spec, SolverSettings()), volume=float(spec.volume))
-    return solve_both(problem)
+    return solve_both(problem, LEVEL + 1)
 
 
 def test_asymmetric_area_and_H_agree(asymmetric_both):
     ours, ev = asymmetric_both
     assert ours.converged, ours.reason
     assert ev.converged, ev.reason
-    ev_area, _ = _extrapolate([lv["area"] for lv in ev.levels])
-    ev_dp, _ = _extrapolate([lv["pressure"] for lv in ev.levels])
+    ev_area, _ = extrapolate_levels(ev.levels, "area")
+    ev_dp, _ = extrapolate_levels(ev.levels, "pressure")
     assert rel(ours.area, ev_area) <= ASYMMETRIC_AREA_RTOL, (ours.area, ev_area)
     assert rel(ours.mean_curvature, ev_dp / 2) <= ASYMMETRIC_H_RTOL, (ours.mean_curvature, ev_dp / 2)
