@@ -35,6 +35,9 @@ from .settings import (
 from .tank import TankMix, tank_mix
 
 FACE_ORDER = ("+x", "-x", "+y", "-y", "+z", "-z")
+RELAX_LENGTH_FACTOR = 2.0
+"""Relaxation length scale over the cure distance: the blob relaxes over its diameter, about twice the distance
+from the centre to the farthest inner surface (rig.md: "2 * cure distance")."""
 
 
 @dataclass(frozen=True)
@@ -356,18 +359,9 @@ def _check_jets(rig: RigConfig, brick: BrickProcessInput, index: int) -> None:
         )
 
 
-def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessProgram:
-    """Plan the process for one brick or for each assembly step in order; RigError on bad input."""
-    if not steps:
-        raise RigError("no brick to plan: the program needs at least one step")
-    fw = firmware_settings(rig)
-    mix = (
-        tank_mix(rig.polymer.density_kg_m3, rig.tank.temperature_c, rig.tank.volume_l)
-        if rig.tank.enabled
-        else None
-    )
-    pl = _Planner(rig, fw)
-    pl.add("", f"LiquiFab process program for '{rig.name}' (preset {rig.preset}), {len(steps)} step(s)")
+def _plan_header(pl: _Planner, rig: RigConfig, fw: FirmwareSettings, count: int) -> None:
+    """The program's opening comments (dialect, sender and pump metadata) and the firmware settings commands."""
+    pl.add("", f"LiquiFab process program for '{rig.name}' (preset {rig.preset}), {count} step(s)")
     pl.add("", "start with both syringes full and primed (plunger position 0)")
     pl.add("", f"liquifab:dialect {rig.firmware.dialect}")
     pl.add("", f"liquifab:sender uv_watchdog_s={fmt(rig.uv.watchdog_margin_s, 3)} "
@@ -381,67 +375,87 @@ def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessP
         )
     for code, comment in settings_commands(fw, rig.firmware.dialect):
         pl.add(code, comment, kind="setup" if code else "other")
-    plans: list[StepPlan] = []
-    for index, brick in enumerate(steps, start=1):
-        _check_input(brick, index)
-        _check_jets(rig, brick, index)
-        start = len(pl.commands)
-        pl.add("", f"==== step {index}: {brick.label} ====")
-        pl.add("", f"liquifab:step {index} {brick.label}")
-        if brick.inlet_ring:
-            pl.add("", f"liquifab:ports inlet={brick.inlet_ring} inflation={brick.inflation_ring} "
-                       f"illumination={brick.illumination_ring}")
-        pl.add("M400", "wait for the rig to be idle", kind="other")
-        pl.add("", f"inject polymer through the inlet on ring {brick.inlet_ring} (Fig. 5b)" if brick.inlet_ring
-               else "inject polymer through the ring inlet (Fig. 5b)")
-        poly = pl.dispense(fw.polymer, brick.polymer_volume_mm3, "polymer")
-        pl.wait(rig.process.inject_settle_s, "let the blob settle")
-        infl = None
-        if brick.inflate:
-            through = f" through the port on ring {brick.inflation_ring}" if brick.inflation_ring else ""
-            pl.add("", f"inflate with {rig.inflation.medium}{through} to the solved cavity volume (Fig. 5c-d)")
-            infl = pl.dispense(fw.inflation, brick.inflation_volume_mm3, "inflation")
-            pl.wait(rig.process.inflate_settle_s, "let the body contact every ring")
-        order = _puncture_order(brick.membranes)
-        if order:
-            pl.add("", "puncture the membranes inside the rings (Fig. 5e)")
-        for k, label in order:
-            pl.puncture(k, label)
-            pl.wait(rig.puncture.settle_s, "settle after puncture")
-        length = 2.0 * brick.cure_distance_mm
-        tau = rig.polymer.viscosity_pa_s * (length / 1000.0) / rig.polymer.interfacial_tension_n_m
-        relax = round(max(rig.process.relax_min_s, rig.process.relax_factor * tau), 2)
-        pl.wait(relax, "relax to the constant-mean-curvature shape (Fig. 5f)")
-        cure = _cure_plan(rig, brick)
-        port = f" on ring {brick.illumination_ring}" if brick.illumination_ring else ""
-        pl.operator(f"Remove the illumination-port plug{port} and insert the UV source", "operator step (Fig. 5g)")
-        if cure.cooling:
-            pl.cooler(True, "cooler on: the medium cannot convect")
-            pl.wait(rig.cooling.precool_s, "precool")
-        for s in range(cure.stages):
-            pl.uv(True, f"UV on, stage {s + 1}/{cure.stages}")
-            pl.wait(round(cure.stage_s, 2), f"exposure {fmt(cure.stage_s, 2)} s", kind="exposure")
-            pl.uv(False, "UV off")
-            if s + 1 < cure.stages:
-                pl.wait(cure.cool_pause_s, "dark pause: limit the exotherm")
-        if cure.cooling:
-            pl.cooler(False, "cooler off")
-        pl.add("M400", f"step {index} done", kind="other")
-        duration = sum(c.duration_s for c in pl.commands[start:])
-        plans.append(
-            StepPlan(
-                index=index,
-                source=brick,
-                polymer=poly,
-                inflation=infl,
-                puncture_order=order,
-                relax_tau_s=tau,
-                relax_length_mm=length,
-                relax_s=relax,
-                cure=cure,
-                duration_s=duration,
-            )
-        )
+
+
+def _plan_cure(pl: _Planner, rig: RigConfig, brick: BrickProcessInput, cure: CurePlan) -> None:
+    """The operator step inserting the UV source, then the staged exposures with their dark pauses and cooling."""
+    port = f" on ring {brick.illumination_ring}" if brick.illumination_ring else ""
+    pl.operator(f"Remove the illumination-port plug{port} and insert the UV source", "operator step (Fig. 5g)")
+    if cure.cooling:
+        pl.cooler(True, "cooler on: the medium cannot convect")
+        pl.wait(rig.cooling.precool_s, "precool")
+    for s in range(cure.stages):
+        pl.uv(True, f"UV on, stage {s + 1}/{cure.stages}")
+        pl.wait(round(cure.stage_s, 2), f"exposure {fmt(cure.stage_s, 2)} s", kind="exposure")
+        pl.uv(False, "UV off")
+        if s + 1 < cure.stages:
+            pl.wait(cure.cool_pause_s, "dark pause: limit the exotherm")
+    if cure.cooling:
+        pl.cooler(False, "cooler off")
+
+
+def _plan_step(pl: _Planner, rig: RigConfig, fw: FirmwareSettings, index: int, brick: BrickProcessInput) -> StepPlan:
+    """Append the commands of step ``index`` (inject, inflate, puncture, relax, cure) and return its plan."""
+    _check_input(brick, index)
+    _check_jets(rig, brick, index)
+    start = len(pl.commands)
+    pl.add("", f"==== step {index}: {brick.label} ====")
+    pl.add("", f"liquifab:step {index} {brick.label}")
+    if brick.inlet_ring:
+        pl.add("", f"liquifab:ports inlet={brick.inlet_ring} inflation={brick.inflation_ring} "
+                   f"illumination={brick.illumination_ring}")
+    pl.add("M400", "wait for the rig to be idle", kind="other")
+    pl.add("", f"inject polymer through the inlet on ring {brick.inlet_ring} (Fig. 5b)" if brick.inlet_ring
+           else "inject polymer through the ring inlet (Fig. 5b)")
+    poly = pl.dispense(fw.polymer, brick.polymer_volume_mm3, "polymer")
+    pl.wait(rig.process.inject_settle_s, "let the blob settle")
+    infl = None
+    if brick.inflate:
+        through = f" through the port on ring {brick.inflation_ring}" if brick.inflation_ring else ""
+        pl.add("", f"inflate with {rig.inflation.medium}{through} to the solved cavity volume (Fig. 5c-d)")
+        infl = pl.dispense(fw.inflation, brick.inflation_volume_mm3, "inflation")
+        pl.wait(rig.process.inflate_settle_s, "let the body contact every ring")
+    order = _puncture_order(brick.membranes)
+    if order:
+        pl.add("", "puncture the membranes inside the rings (Fig. 5e)")
+    for k, label in order:
+        pl.puncture(k, label)
+        pl.wait(rig.puncture.settle_s, "settle after puncture")
+    length = RELAX_LENGTH_FACTOR * brick.cure_distance_mm
+    tau = rig.polymer.viscosity_pa_s * (length / 1000.0) / rig.polymer.interfacial_tension_n_m
+    relax = round(max(rig.process.relax_min_s, rig.process.relax_factor * tau), 2)
+    pl.wait(relax, "relax to the constant-mean-curvature shape (Fig. 5f)")
+    cure = _cure_plan(rig, brick)
+    _plan_cure(pl, rig, brick, cure)
+    pl.add("M400", f"step {index} done", kind="other")
+    duration = sum(c.duration_s for c in pl.commands[start:])
+    return StepPlan(
+        index=index,
+        source=brick,
+        polymer=poly,
+        inflation=infl,
+        puncture_order=order,
+        relax_tau_s=tau,
+        relax_length_mm=length,
+        relax_s=relax,
+        cure=cure,
+        duration_s=duration,
+    )
+
+
+def plan_program(rig: RigConfig, steps: Sequence[BrickProcessInput]) -> ProcessProgram:
+    """Plan the process for one brick or for each assembly step in order; RigError on bad input."""
+    if not steps:
+        raise RigError("no brick to plan: the program needs at least one step")
+    fw = firmware_settings(rig)
+    mix = (
+        tank_mix(rig.polymer.density_kg_m3, rig.tank.temperature_c, rig.tank.volume_l)
+        if rig.tank.enabled
+        else None
+    )
+    pl = _Planner(rig, fw)
+    _plan_header(pl, rig, fw, len(steps))
+    plans = [_plan_step(pl, rig, fw, index, brick) for index, brick in enumerate(steps, start=1)]
     pl.add("", "end of program")
     return ProcessProgram(rig=rig, settings=fw, tank=mix, steps=tuple(plans), commands=tuple(pl.commands))
 

@@ -131,100 +131,130 @@ def _klipper_params(command: str) -> dict[str, str]:
     return out
 
 
-def parse_program(text: str) -> Program:
-    """Commands (non-empty, comments stripped), host commands and the ``; liquifab:`` metadata of a rig.gcode."""
-    commands: list[str] = []
-    pumps: list[PumpMeta] = []
-    host: dict[int, list[str]] = {}
-    dialect = "liquifab"
-    watchdog, confirm = None, None
+@dataclass
+class _Lines:
+    """The commands, host commands and ``; liquifab:`` metadata read from the lines of a rig.gcode."""
+
+    commands: list[str] = field(default_factory=list)
+    pumps: list[PumpMeta] = field(default_factory=list)
+    host: dict[int, list[str]] = field(default_factory=dict)
+    dialect: str = "liquifab"
+    watchdog: float | None = None
+    confirm: bool | None = None
+
+
+def _read_lines(text: str) -> _Lines:
+    """Split a rig.gcode into commands (``*`` and non-ASCII refused), ``@`` host commands and metadata."""
+    out = _Lines()
     for raw in text.splitlines():
         stripped = raw.lstrip()
         if stripped.startswith(";"):
             match = META_PUMP_RE.search(raw)
             if match:
-                pumps.append(PumpMeta(int(match[1]), match[2], float(match[3]), float(match[4]), match[5] or ""))
+                out.pumps.append(PumpMeta(int(match[1]), match[2], float(match[3]), float(match[4]), match[5] or ""))
             match = META_DIALECT_RE.search(raw)
             if match:
-                dialect = match[1]
+                out.dialect = match[1]
             match = META_SENDER_RE.search(raw)
             if match:
-                watchdog, confirm = float(match[1]), match[2] == "true"
+                out.watchdog, out.confirm = float(match[1]), match[2] == "true"
         code = code_of(raw)
         if not code:
             continue
         if code.startswith("@"):
-            host.setdefault(len(commands) + 1, []).append(code)
+            out.host.setdefault(len(out.commands) + 1, []).append(code)
             continue
         if "*" in code or any(ord(ch) > 126 or ord(ch) < 32 for ch in code):
             raise ValueError(f"G-code line {raw!r} contains '*' or a non-ASCII character")
-        commands.append(code)
-    spmm = {p.tool: p.steps_per_mm for p in pumps}
-    by_stepper = {p.stepper: p.tool for p in pumps if p.stepper}
-    dispensed = [(0, 0)]
-    kinds, durations, uv_flags, e_moves = [], [], [], []
-    steps = [0, 0]
-    tool = 0
-    klipper_pos = {0: 0.0, 1: 0.0}
-    uv = False
-    for command in commands:
-        parts = command.split()
-        head = parts[0].upper()
+        out.commands.append(code)
+    return out
+
+
+class _Classifier:
+    """Walks the commands in order, tracking tool, dispensed steps, Klipper positions and the UV output."""
+
+    def __init__(self, pumps: list[PumpMeta]) -> None:
+        """E.g. ``_Classifier(lines.pumps).classify("G1 E1.5 F30")``."""
+        self.spmm = {p.tool: p.steps_per_mm for p in pumps}
+        self.by_stepper = {p.stepper: p.tool for p in pumps if p.stepper}
+        self.steps = [0, 0]
+        self.tool = 0
+        self.klipper_pos = {0: 0.0, 1: 0.0}
+        self.uv = False
+
+    def _manual_stepper(self, command: str) -> tuple[str, float, tuple[int, float] | None]:
+        kp = _klipper_params(command)
+        t = self.by_stepper.get(kp.get("STEPPER", ""))
+        kind, duration, move = "setup", 0.0, None
+        if t is not None and "SET_POSITION" in kp:
+            self.klipper_pos[t] = float(kp["SET_POSITION"])
+        if t is not None and "MOVE" in kp:
+            target = float(kp["MOVE"])
+            s = int(round(target * self.spmm.get(t, 0.0))) - int(round(self.klipper_pos[t] * self.spmm.get(t, 0.0)))
+            if s > 0:
+                self.steps[t] += s
+            speed = float(kp.get("SPEED", 0) or 0)
+            duration = abs(target - self.klipper_pos[t]) / speed if speed > 0 else 0.0
+            kind, move = "move", (t, target - self.klipper_pos[t])
+            self.klipper_pos[t] = target
+        return kind, duration, move
+
+    def classify(self, command: str) -> tuple[str, float, tuple[int, float] | None]:
+        """The kind, expected duration (s) and plunger move ``(tool, mm)`` of one command; ValueError if malformed."""
+        head = command.split()[0].upper()
         w = words(command)
         kind, duration, move = "other", 0.0, None
-        uv_flags.append(uv)
+        if head in ("T0", "T1"):
+            self.tool, kind = int(head[1]), "setup"
+        elif head in ("G1", "G0") and "E" in w:
+            mm = float(w["E"])
+            s = int(round(mm * self.spmm.get(self.tool, 0.0)))
+            if s > 0:
+                self.steps[self.tool] += s
+            feed = float(w.get("F", 0) or 0)
+            duration = abs(mm) / feed * 60.0 if feed > 0 else 0.0
+            kind, move = "move", (self.tool, mm)
+        elif head == "MANUAL_STEPPER":
+            kind, duration, move = self._manual_stepper(command)
+        elif head == "G4":
+            duration = float(w.get("S", 0) or 0) + float(w.get("P", 0) or 0) / 1000.0
+            kind = "dwell"
+        elif head == "M760" or head == "LIQUIFAB_JET":
+            kp = _klipper_params(command)
+            duration = float(w.get("S", 0) or 0) / 1000.0 if head == "M760" else float(kp.get("PULSE_MS", 0)) / 1000.0
+            kind = "jet"
+        elif head == "M3" or head == "LIQUIFAB_UV_ON":
+            power = float(w.get("S", 255) or 0) if head == "M3" else 1.0
+            self.uv = power > 0
+            kind = "uv-on" if self.uv else "uv-off"
+        elif head == "M5" or head == "LIQUIFAB_UV_OFF":
+            self.uv, kind = False, "uv-off"
+        elif head == "M42" or head == "SET_PIN" or head in ("M106", "M107"):
+            kind = "switch"
+        elif head in ("M92", "M203", "M201", "M204", "M302", "M83", "M82", "M771", "G92", "M110"):
+            kind = "setup"
+        return kind, duration, move
+
+
+def parse_program(text: str) -> Program:
+    """Commands (non-empty, comments stripped), host commands and the ``; liquifab:`` metadata of a rig.gcode."""
+    lines = _read_lines(text)
+    walker = _Classifier(lines.pumps)
+    dispensed = [(0, 0)]
+    kinds, durations, uv_flags, e_moves = [], [], [], []
+    for command in lines.commands:
+        uv_flags.append(walker.uv)
         try:
-            if head in ("T0", "T1"):
-                tool, kind = int(head[1]), "setup"
-            elif head in ("G1", "G0") and "E" in w:
-                mm = float(w["E"])
-                s = int(round(mm * spmm.get(tool, 0.0)))
-                if s > 0:
-                    steps[tool] += s
-                feed = float(w.get("F", 0) or 0)
-                duration = abs(mm) / feed * 60.0 if feed > 0 else 0.0
-                kind, move = "move", (tool, mm)
-            elif head == "MANUAL_STEPPER":
-                kp = _klipper_params(command)
-                t = by_stepper.get(kp.get("STEPPER", ""))
-                kind = "setup"
-                if t is not None and "SET_POSITION" in kp:
-                    klipper_pos[t] = float(kp["SET_POSITION"])
-                if t is not None and "MOVE" in kp:
-                    target = float(kp["MOVE"])
-                    s = int(round(target * spmm.get(t, 0.0))) - int(round(klipper_pos[t] * spmm.get(t, 0.0)))
-                    if s > 0:
-                        steps[t] += s
-                    speed = float(kp.get("SPEED", 0) or 0)
-                    duration = abs(target - klipper_pos[t]) / speed if speed > 0 else 0.0
-                    kind, move = "move", (t, target - klipper_pos[t])
-                    klipper_pos[t] = target
-            elif head == "G4":
-                duration = float(w.get("S", 0) or 0) + float(w.get("P", 0) or 0) / 1000.0
-                kind = "dwell"
-            elif head == "M760" or head == "LIQUIFAB_JET":
-                kp = _klipper_params(command)
-                duration = float(w.get("S", 0) or 0) / 1000.0 if head == "M760" else float(kp.get("PULSE_MS", 0)) / 1000.0
-                kind = "jet"
-            elif head == "M3" or head == "LIQUIFAB_UV_ON":
-                power = float(w.get("S", 255) or 0) if head == "M3" else 1.0
-                uv = power > 0
-                kind = "uv-on" if uv else "uv-off"
-            elif head == "M5" or head == "LIQUIFAB_UV_OFF":
-                uv, kind = False, "uv-off"
-            elif head == "M42" or head == "SET_PIN" or head in ("M106", "M107"):
-                kind = "switch"
-            elif head in ("M92", "M203", "M201", "M204", "M302", "M83", "M82", "M771", "G92", "M110"):
-                kind = "setup"
+            kind, duration, move = walker.classify(command)
         except ValueError as error:
             raise ValueError(f"G-code line {command!r}: {error}") from None
         kinds.append(kind)
         durations.append(duration)
         e_moves.append(move)
-        dispensed.append((steps[0], steps[1]))
+        dispensed.append((walker.steps[0], walker.steps[1]))
     return Program(
-        tuple(commands), tuple(pumps), dialect, {k: tuple(v) for k, v in host.items()}, tuple(dispensed),
-        tuple(kinds), tuple(durations), tuple(uv_flags), tuple(e_moves), watchdog, confirm,
+        tuple(lines.commands), tuple(lines.pumps), lines.dialect, {k: tuple(v) for k, v in lines.host.items()},
+        tuple(dispensed), tuple(kinds), tuple(durations), tuple(uv_flags), tuple(e_moves), lines.watchdog, lines.confirm,
     )
 
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .config import RigConfig
-from .program import BrickProcessInput, DispensePlan, ProcessProgram, plan_program, program_gcode
+from .program import BrickProcessInput, DispensePlan, ProcessProgram, StepPlan, plan_program, program_gcode
 from .settings import fmt, klipper_fragment, marlin_preamble
 
 OUTPUT_NAMES = ("rig.gcode", "firmware.gcode", "klipper.cfg", "rig.md")
@@ -33,10 +33,10 @@ def _dispense_rows(d: DispensePlan, what: str, field: str, source: str) -> list[
     ]
 
 
-def run_sheet(program: ProcessProgram) -> str:
-    """The human-readable run sheet: every number of the program and where it came from."""
+def _intro_lines(program: ProcessProgram) -> list[str]:
+    """The title, the run summary, the dialect note and the head of the firmware settings table."""
     rig = program.rig
-    out = [
+    return [
         f"# Rig run sheet: {rig.name}",
         "",
         f"Preset `{rig.preset}`, environment `{rig.environment}`, inflation medium `{rig.inflation.medium}`, "
@@ -58,6 +58,12 @@ def run_sheet(program: ProcessProgram) -> str:
         "",
         *_HEAD,
     ]
+
+
+def _settings_lines(program: ProcessProgram) -> list[str]:
+    """The firmware settings rows of both pumps (T0 polymer, T1 inflation) and a blank line."""
+    rig = program.rig
+    out: list[str] = []
     for p, cfg in ((program.settings.polymer, rig.syringe), (program.settings.inflation, rig.inflation.syringe)):
         f = p.field
         out += [
@@ -81,87 +87,101 @@ def run_sheet(program: ProcessProgram) -> str:
             ),
         ]
     out.append("")
-    if program.tank is not None:
-        m = program.tank
-        out += [
-            "## Tank preparation (Earth)",
-            "",
-            "Water-glycerol mixture matching the polymer density (Plateau's method), from the density model of "
-            "Volk & Kähler, \"Density model for aqueous glycerol solutions\", Exp. Fluids 59:75 (2018).",
-            "",
-            *_HEAD,
-            _row("polymer density", fmt(m.target_density_kg_m3, 2), "kg/m³", "rig.polymer.density_kg_m3"),
-            _row("tank temperature", fmt(m.temperature_c, 2), "°C", "rig.tank.temperature_c"),
-            _row("glycerol mass fraction", fmt(m.mass_fraction, 5), "-", "solve rho_s(w, T) = polymer density"),
-            _row("mixture density", fmt(m.mixture_density_kg_m3, 2), "kg/m³", "Volk & Kähler rho_s(w, T)"),
-            _row("tank volume", fmt(m.volume_l, 3), "l", "rig.tank.volume_l"),
-            _row("glycerol", fmt(m.glycerol_kg, 3), "kg", "w * rho_s * volume"),
-            _row("water", fmt(m.water_kg, 3), "kg", "(1 - w) * rho_s * volume"),
-            "",
-            "Check the density with a hydrometer at the tank temperature before placing the Fixator.",
-            "",
-        ]
-    for s in program.steps:
-        b, c = s.source, s.cure
-        out += [f"## Step {s.index}: {b.label}", "", *_HEAD]
-        if b.inlet_ring:
-            out += [_row("inlet ring", b.inlet_ring, "-", "plan: ports.inlet"),
-                    _row("inflation ring", b.inflation_ring, "-", "plan: ports.inflation"),
-                    _row("illumination ring", b.illumination_ring, "-", "plan: ports.illumination")]
-        out += _dispense_rows(s.polymer, "polymer", "rig.syringe", "solution: polymer volume")
-        if s.inflation is not None:
-            out += _dispense_rows(
-                s.inflation, "inflation", "rig.inflation.syringe", "solution: cavity (inflation) volume"
-            )
-        else:
-            out.append(_row("inflation", "none", "-", "step input: inflate = false"))
-        order = ", ".join(label for _, label in s.puncture_order) or "none"
-        out += [
-            _row("puncture order", order, "-", "opposite faces in turn (+x -x +y -y +z -z), ring index"),
-            _row("puncture pulse", str(program.rig.puncture.pulse_ms), "ms", "rig.puncture.pulse_ms"),
-            _row("relaxation length scale", fmt(s.relax_length_mm, 2), "mm", "2 * cure distance"),
-            _row(
-                "visco-capillary time",
-                fmt(s.relax_tau_s, 3),
-                "s",
-                "viscosity * length / interfacial tension (rig.polymer)",
-            ),
-            _row(
-                "relaxation wait",
-                fmt(s.relax_s, 2),
-                "s",
-                "max(rig.process.relax_min_s, rig.process.relax_factor * visco-capillary time)",
-            ),
-            _row("thickest wall", fmt(c.thickness_max_mm, 3), "mm", "solution: wall thickness max"),
-            _row("cure depth", fmt(c.cure_depth_mm, 3), "mm", "rig.uv.cure_margin * thickest wall"),
-            _row(
-                "UV dose",
-                fmt(c.dose_mj_cm2, 3),
-                "mJ/cm²",
-                "working curve Ec * exp(cure depth / Dp) (rig.polymer.ec_mj_cm2, dp_mm)",
-            ),
-            _row("cure distance", fmt(c.cure_distance_mm, 3), "mm", "solution: centre to farthest inner surface"),
-            _row(
-                "irradiance at cure distance",
-                fmt(c.irradiance_far_mw_cm2, 4),
-                "mW/cm²",
-                "rig.uv.irradiance_mw_cm2 * (reference distance / cure distance)² * power_s / 255",
-            ),
-            _row("UV exposure time", fmt(c.exposure_s, 2), "s", "dose / irradiance"),
-            _row("UV stages", str(c.stages), "count", "ceil(exposure / rig.uv.max_stage_s)"),
-            _row("UV stage length", fmt(c.stage_s, 2), "s", "exposure / stages"),
-            _row("dark pause between stages", fmt(c.cool_pause_s, 2), "s", "rig.uv.cool_pause_s"),
-            _row(
-                "active cooling",
-                "on" if c.cooling else "off",
-                "-",
-                f"rig.cooling.mode = {program.rig.cooling.mode}, medium {program.rig.inflation.medium}",
-            ),
-            _row("step machine time", fmt(s.duration_s, 1), "s", "sum of moves and waits"),
-            "",
-        ]
-    totals = program.dispensed_steps()
+    return out
+
+
+def _tank_lines(program: ProcessProgram) -> list[str]:
+    """The tank preparation section (Earth only: none when the program has no tank mix)."""
+    if program.tank is None:
+        return []
+    m = program.tank
+    return [
+        "## Tank preparation (Earth)",
+        "",
+        "Water-glycerol mixture matching the polymer density (Plateau's method), from the density model of "
+        "Volk & Kähler, \"Density model for aqueous glycerol solutions\", Exp. Fluids 59:75 (2018).",
+        "",
+        *_HEAD,
+        _row("polymer density", fmt(m.target_density_kg_m3, 2), "kg/m³", "rig.polymer.density_kg_m3"),
+        _row("tank temperature", fmt(m.temperature_c, 2), "°C", "rig.tank.temperature_c"),
+        _row("glycerol mass fraction", fmt(m.mass_fraction, 5), "-", "solve rho_s(w, T) = polymer density"),
+        _row("mixture density", fmt(m.mixture_density_kg_m3, 2), "kg/m³", "Volk & Kähler rho_s(w, T)"),
+        _row("tank volume", fmt(m.volume_l, 3), "l", "rig.tank.volume_l"),
+        _row("glycerol", fmt(m.glycerol_kg, 3), "kg", "w * rho_s * volume"),
+        _row("water", fmt(m.water_kg, 3), "kg", "(1 - w) * rho_s * volume"),
+        "",
+        "Check the density with a hydrometer at the tank temperature before placing the Fixator.",
+        "",
+    ]
+
+
+def _step_lines(program: ProcessProgram, s: StepPlan) -> list[str]:
+    """The section of one process step: ports, dispensing, puncture, relaxation and cure."""
+    b, c = s.source, s.cure
+    out = [f"## Step {s.index}: {b.label}", "", *_HEAD]
+    if b.inlet_ring:
+        out += [_row("inlet ring", b.inlet_ring, "-", "plan: ports.inlet"),
+                _row("inflation ring", b.inflation_ring, "-", "plan: ports.inflation"),
+                _row("illumination ring", b.illumination_ring, "-", "plan: ports.illumination")]
+    out += _dispense_rows(s.polymer, "polymer", "rig.syringe", "solution: polymer volume")
+    if s.inflation is not None:
+        out += _dispense_rows(
+            s.inflation, "inflation", "rig.inflation.syringe", "solution: cavity (inflation) volume"
+        )
+    else:
+        out.append(_row("inflation", "none", "-", "step input: inflate = false"))
+    order = ", ".join(label for _, label in s.puncture_order) or "none"
     out += [
+        _row("puncture order", order, "-", "opposite faces in turn (+x -x +y -y +z -z), ring index"),
+        _row("puncture pulse", str(program.rig.puncture.pulse_ms), "ms", "rig.puncture.pulse_ms"),
+        _row("relaxation length scale", fmt(s.relax_length_mm, 2), "mm", "2 * cure distance"),
+        _row(
+            "visco-capillary time",
+            fmt(s.relax_tau_s, 3),
+            "s",
+            "viscosity * length / interfacial tension (rig.polymer)",
+        ),
+        _row(
+            "relaxation wait",
+            fmt(s.relax_s, 2),
+            "s",
+            "max(rig.process.relax_min_s, rig.process.relax_factor * visco-capillary time)",
+        ),
+        _row("thickest wall", fmt(c.thickness_max_mm, 3), "mm", "solution: wall thickness max"),
+        _row("cure depth", fmt(c.cure_depth_mm, 3), "mm", "rig.uv.cure_margin * thickest wall"),
+        _row(
+            "UV dose",
+            fmt(c.dose_mj_cm2, 3),
+            "mJ/cm²",
+            "working curve Ec * exp(cure depth / Dp) (rig.polymer.ec_mj_cm2, dp_mm)",
+        ),
+        _row("cure distance", fmt(c.cure_distance_mm, 3), "mm", "solution: centre to farthest inner surface"),
+        _row(
+            "irradiance at cure distance",
+            fmt(c.irradiance_far_mw_cm2, 4),
+            "mW/cm²",
+            "rig.uv.irradiance_mw_cm2 * (reference distance / cure distance)² * power_s / 255",
+        ),
+        _row("UV exposure time", fmt(c.exposure_s, 2), "s", "dose / irradiance"),
+        _row("UV stages", str(c.stages), "count", "ceil(exposure / rig.uv.max_stage_s)"),
+        _row("UV stage length", fmt(c.stage_s, 2), "s", "exposure / stages"),
+        _row("dark pause between stages", fmt(c.cool_pause_s, 2), "s", "rig.uv.cool_pause_s"),
+        _row(
+            "active cooling",
+            "on" if c.cooling else "off",
+            "-",
+            f"rig.cooling.mode = {program.rig.cooling.mode}, medium {program.rig.inflation.medium}",
+        ),
+        _row("step machine time", fmt(s.duration_s, 1), "s", "sum of moves and waits"),
+        "",
+    ]
+    return out
+
+
+def _totals_lines(program: ProcessProgram) -> list[str]:
+    """The totals section: dispensed volume per pump and the number of G-code lines sent."""
+    totals = program.dispensed_steps()
+    return [
         "## Totals",
         "",
         *_HEAD,
@@ -180,6 +200,14 @@ def run_sheet(program: ProcessProgram) -> str:
         _row("G-code lines sent", str(sum(1 for c in program.commands if c.code)), "count", "rig.gcode"),
         "",
     ]
+
+
+def run_sheet(program: ProcessProgram) -> str:
+    """The human-readable run sheet: every number of the program and where it came from."""
+    out = _intro_lines(program) + _settings_lines(program) + _tank_lines(program)
+    for s in program.steps:
+        out += _step_lines(program, s)
+    out += _totals_lines(program)
     return "\n".join(out)
 
 

@@ -166,7 +166,7 @@ def simulate(
     ] = None,
 ) -> None:
     """Run a simulated rig speaking the Marlin host protocol, with optional fault injection."""
-    from firmware_cfg import Faults, RigServer, SimulatedRig
+    from firmware_cfg.testing import Faults, RigServer, SimulatedRig
 
     if pty == (tcp is not None):
         _fail("choose exactly one of --pty or --tcp PORT")

@@ -63,8 +63,7 @@ def test_small_rings_used_to_cross_and_now_solve():
     check_mesh(remeshed, 1e-12)
     assert np.nanmin(wall_thickness(remeshed, remeshed.vertices)) > 0
     assert geo.volume(remeshed.vertices, remeshed.faces) == pytest.approx(60000.0, rel=1e-9)
-    assert geo.area(remeshed.vertices, remeshed.faces, remeshed.tension) == pytest.approx(29848.8, rel=1e-3)
-    assert 0.5 * level.multiplier == pytest.approx(-0.0055656, rel=0.02)
+    # its area and H are checked against Surface Evolver on the same mesh in the next test, not against our own run
 
 
 def test_two_rings_on_one_face():
@@ -111,9 +110,10 @@ def test_small_rings_against_evolver():
 
 
 # ---- default settings (three levels), against Surface Evolver on the same problem --------------------------
-VARIETY_AREA_RTOL = 2e-4
+VARIETY_AREA_RTOL = 3e-5
 VARIETY_H_RTOL = 1e-3
-"""The issue's default accuracy; what was measured is in each case's docstring."""
+"""About 10× the largest measured disagreement (areas within 3.4e-6, H within 1e-4 on the bare face; each case's
+docstring has its numbers)."""
 
 
 def _default_against_evolver(spec: BrickSpec):

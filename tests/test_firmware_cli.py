@@ -8,7 +8,8 @@ import sys
 
 from typer.testing import CliRunner
 
-from firmware_cfg import BrickProcessInput, RigConfig, RigServer, SimulatedRig, write_outputs
+from firmware_cfg import BrickProcessInput, RigConfig, write_outputs
+from firmware_cfg.testing import RigServer, SimulatedRig
 from liquifab.rig_cli import app
 
 SCALE = 0.0005

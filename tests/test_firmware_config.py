@@ -9,21 +9,11 @@ from importlib import resources
 import pytest
 from pydantic import ValidationError
 
-from firmware_cfg import (
-    PRESETS,
-    RigConfig,
-    RigError,
-    firmware_settings,
-    klipper_fragment,
-    load_preset,
-    load_rig,
-    marlin_preamble,
-    preset_table,
-    solution_density,
-    tank_mix,
-    validation_messages,
-)
+from firmware_cfg import RigConfig, RigError, load_rig
 from firmware_cfg import config as cfgmod
+from firmware_cfg.config import PRESETS, load_preset, preset_table, validation_messages
+from firmware_cfg.settings import firmware_settings, klipper_fragment, marlin_preamble
+from firmware_cfg.tank import solution_density, tank_mix
 
 
 def test_empty_table_is_the_lab_tank_rig():

@@ -7,18 +7,10 @@ import re
 import pytest
 from pydantic import ValidationError
 
-from firmware_cfg import (
-    BrickProcessInput,
-    RigConfig,
-    RigError,
-    firmware_settings,
-    load_preset,
-    marlin_preamble,
-    plan_program,
-    program_gcode,
-    validation_messages,
-)
+from firmware_cfg import BrickProcessInput, RigConfig, RigError, plan_program, program_gcode
+from firmware_cfg.config import load_preset, validation_messages
 from firmware_cfg.protocol import parse_program
+from firmware_cfg.settings import firmware_settings, marlin_preamble
 from tests.output_checker import parse_rig
 
 FACES = ("+x#0", "-x#0", "+y#0", "-y#0", "+z#0", "-z#0")

@@ -7,17 +7,9 @@ import re
 
 import pytest
 
-from firmware_cfg import (
-    OUTPUT_NAMES,
-    BrickProcessInput,
-    RigConfig,
-    RigError,
-    load_preset,
-    plan_program,
-    program_gcode,
-    run_sheet,
-    write_outputs,
-)
+from firmware_cfg import BrickProcessInput, RigConfig, RigError, plan_program, program_gcode, write_outputs
+from firmware_cfg.config import load_preset
+from firmware_cfg.report import OUTPUT_NAMES, run_sheet
 
 FACES = ("+x#0", "-x#0", "+y#0", "-y#0", "+z#0", "-z#0")
 # The reference brick (Fig. 6 of the seed paper: 60 ml of polymer); the inflation volume is a plausible

@@ -8,19 +8,10 @@ import time
 
 import pytest
 
-from firmware_cfg import (
-    BrickProcessInput,
-    Faults,
-    RigConfig,
-    RigServer,
-    Sender,
-    SenderError,
-    SimulatedRig,
-    plan_program,
-    program_gcode,
-)
+from firmware_cfg import BrickProcessInput, RigConfig, Sender, SenderError, plan_program, program_gcode
 from firmware_cfg.protocol import parse_program
 from firmware_cfg.sender import WATCHDOG_ATTEMPTS
+from firmware_cfg.testing import Faults, RigServer, SimulatedRig
 
 FACES = ("+x#0", "-x#0", "+y#0", "-y#0", "+z#0", "-z#0")
 SCALE = 0.01  # the simulated rig runs 100x faster than real time: a 19.74 s exposure lasts 0.197 s

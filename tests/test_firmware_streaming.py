@@ -4,18 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_cfg import (
-    BrickProcessInput,
-    Faults,
-    RigConfig,
-    RigServer,
-    Sender,
-    SenderError,
-    SimulatedRig,
-    plan_program,
-    program_gcode,
-)
+from firmware_cfg import BrickProcessInput, RigConfig, Sender, SenderError, plan_program, program_gcode
 from firmware_cfg.protocol import checksum, numbered, parse_program
+from firmware_cfg.testing import Faults, RigServer, SimulatedRig
 
 SCALE = 0.0005  # simulated rig runs 2000x faster than real time
 REFERENCE = BrickProcessInput(

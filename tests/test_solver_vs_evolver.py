@@ -68,7 +68,8 @@ pytestmark = [pytest.mark.evolver, pytest.mark.slow,
 
 LEVEL = 2
 """Finest common level (0 = the coarse size/10 mesh)."""
-AREA_RTOL = 2e-4
+AREA_RTOL = 6e-5
+"""Measured 6e-6 between the extrapolated areas (10× margin)."""
 H_RTOL = 2e-4
 """The issue's target for H against Evolver: measured 9e-5 (see the module docstring)."""
 H_RTOL_DEFAULT = 1e-3
@@ -158,11 +159,11 @@ def test_schedule_script_options():
 
 
 # ---- the asymmetric example (a different ring on every face, two off-centre, a 3 mm ring on +z) ----------
-ASYMMETRIC_AREA_RTOL = 2e-4
-ASYMMETRIC_H_RTOL = 1e-3
+ASYMMETRIC_AREA_RTOL = 8e-6
+ASYMMETRIC_H_RTOL = 1e-5
 """Measured (both from the same 4.8 mm coarse start, levels 0..2 extrapolated): areas 29597.161 (ours) and
 29597.138 mm² (Evolver), 8e-7 apart; H −0.0047111 /mm for both (1e-6). Evolver ≈ 90 s, ours ≈ 20 s. The
-tolerances are the issue's default accuracy, not the measured agreement."""
+tolerances are 10× what was measured."""
 
 
 @pytest.fixture(scope="module")

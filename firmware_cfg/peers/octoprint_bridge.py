@@ -77,22 +77,22 @@ def _deep_update(base: dict, override: dict) -> dict:
     return base
 
 
-def main() -> int:
+READ_CHUNK_BYTES = 4096
+"""Bytes read from the pty master at a time: far more than a burst of G-code lines, so one read drains it."""
+
+
+def _parse_args() -> argparse.Namespace:
+    """``--settings`` (JSON over the plugin defaults), ``--log`` (required) and ``--reset-at-line N``."""
     parser = argparse.ArgumentParser()
     parser.add_argument("--settings", default="{}")
     parser.add_argument("--log", required=True)
     parser.add_argument("--reset-at-line", type=int, default=None)
-    args = parser.parse_args()
+    return parser.parse_args()
 
-    from octoprint.plugins import virtual_printer
-    from octoprint.plugins.virtual_printer import virtual
 
-    virtual.plugin_manager = lambda: _NoHooks()  # no plugin system running: no hooks
-    defaults = virtual_printer.VirtualPrinterPlugin().get_settings_defaults()
-    settings = _deep_update(defaults, json.loads(args.settings))
-    executed: list[str] = []
-    counters = {"received_lines": 0, "resets": 0}
-    reset_prefix = f"N{args.reset_at_line} ".encode() if args.reset_at_line else None
+def _recording_printer(virtual, executed: list[str], counters: dict[str, int], reset_at_line: int | None) -> type:
+    """A VirtualPrinter subclass that appends to ``executed`` and resets once when line ``reset_at_line`` arrives."""
+    reset_prefix = f"N{reset_at_line} ".encode() if reset_at_line else None
 
     class Recorded(virtual.VirtualPrinter):
         """Records each command that reaches the command handlers (letter handlers run first for every G/M/T)."""
@@ -119,18 +119,17 @@ def main() -> int:
                 return len(data)
             return super().write(data)
 
-    data_folder = tempfile.mkdtemp(prefix="virtual-printer-")
-    printer = Recorded(_Settings(settings, data_folder), _Profiles(), data_folder)
-    master, slave = os.openpty()
-    tty.setraw(master)
-    tty.setraw(slave)
-    stop = threading.Event()
+    return Recorded
+
+
+def _start_pumps(printer, master: int, stop: threading.Event) -> None:
+    """Daemon threads copying pty input to the printer (one line per write) and its replies back to the pty."""
 
     def pump_in() -> None:
         pending = b""
         while not stop.is_set():
             try:
-                pending += os.read(master, 4096)
+                pending += os.read(master, READ_CHUNK_BYTES)
             except OSError:
                 return
             # one line per write(), as OctoPrint writes: the printer handles one line per chunk it receives
@@ -152,7 +151,10 @@ def main() -> int:
 
     threading.Thread(target=pump_in, daemon=True).start()
     threading.Thread(target=pump_out, daemon=True).start()
-    print(os.ttyname(slave), flush=True)
+
+
+def _wait_for_close() -> None:
+    """Block until the caller closes our stdin or sends SIGTERM."""
 
     def finish(*_args) -> None:
         raise SystemExit(0)
@@ -163,6 +165,31 @@ def main() -> int:
             pass
     except (KeyboardInterrupt, SystemExit):
         pass
+
+
+def main() -> int:
+    """Serve the VirtualPrinter on a pty (its path on stdout) until stdin closes, then write ``--log``."""
+    args = _parse_args()
+
+    from octoprint.plugins import virtual_printer
+    from octoprint.plugins.virtual_printer import virtual
+
+    virtual.plugin_manager = lambda: _NoHooks()  # no plugin system running: no hooks
+    defaults = virtual_printer.VirtualPrinterPlugin().get_settings_defaults()
+    settings = _deep_update(defaults, json.loads(args.settings))
+    executed: list[str] = []
+    counters = {"received_lines": 0, "resets": 0}
+    recorded = _recording_printer(virtual, executed, counters, args.reset_at_line)
+
+    data_folder = tempfile.mkdtemp(prefix="virtual-printer-")
+    printer = recorded(_Settings(settings, data_folder), _Profiles(), data_folder)
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    stop = threading.Event()
+    _start_pumps(printer, master, stop)
+    print(os.ttyname(slave), flush=True)
+    _wait_for_close()
     stop.set()
     with open(args.log, "w", encoding="utf-8") as handle:
         json.dump({"executed": executed, "settings": settings, "counters": counters}, handle, indent=1)

@@ -1,4 +1,6 @@
-"""A simulated LiquiFab rig speaking the Marlin host protocol, with fault injection.
+"""Test doubles: a simulated LiquiFab rig speaking the Marlin host protocol, with fault injection.
+
+Used by the tests and ``liquifab rig simulate`` (e.g. ``with RigServer(SimulatedRig()) as server: ...``).
 
 The firmware model: two syringe pumps (T0, T1) counted in motor steps, valves (M42), puncture jet (M760), UV
 (M3/M5), cooler (M106/M107). A numbered line is executed only if its number is the last executed + 1, so a
@@ -78,6 +80,34 @@ class _Reset(Exception):
 
 class _CommandError(Exception):
     pass
+
+
+class _Args:
+    """The parameter words of one command read as numbers, e.g. ``_Args("M92 T1 E400").num("E")`` -> 400.0."""
+
+    def __init__(self, command: str) -> None:
+        """Split ``command`` into its first word, its upper-cased head and its parameter letters."""
+        self.word = command.split()[0]
+        self.head = self.word.upper()
+        self.w = words(command)
+
+    def num(self, letter: str, default: float | None = None) -> float:
+        """The value of ``letter`` (``default`` when absent or empty); _CommandError when required or not a number."""
+        if letter not in self.w or self.w[letter] == "":
+            if default is None:
+                raise _CommandError(f"{self.head}: missing {letter}")
+            return default
+        try:
+            return float(self.w[letter])
+        except ValueError as exc:
+            raise _CommandError(f"{self.head}: bad {letter} value {self.w[letter]!r}") from exc
+
+    def tool(self, current: int) -> int:
+        """The ``T`` parameter (``current`` when absent); _CommandError for a tool other than 0 or 1."""
+        t = int(self.num("T", current))
+        if t not in (0, 1):
+            raise _CommandError(f"{self.head}: no tool T{t}")
+        return t
 
 
 class _Halted(Exception):
@@ -368,26 +398,14 @@ class SimulatedRig:
         return min(feed, limit) if feed > 0 else limit
 
     def _execute(self, command: str, number: int | None) -> None:
-        parts = command.split()
-        head = parts[0].upper()
-        w = words(command)
+        """Run one command: a setting, a machine action or a host query; unknown commands are echoed back."""
+        args = _Args(command)
+        if not (self._execute_setting(args) or self._execute_action(args, command, number) or self._execute_host(args)):
+            self._emit(f'echo:Unknown command: "{command}"')
 
-        def num(letter: str, default: float | None = None) -> float:
-            if letter not in w or w[letter] == "":
-                if default is None:
-                    raise _CommandError(f"{head}: missing {letter}")
-                return default
-            try:
-                return float(w[letter])
-            except ValueError as exc:
-                raise _CommandError(f"{head}: bad {letter} value {w[letter]!r}") from exc
-
-        def tool_of() -> int:
-            t = int(num("T", self.v.tool))
-            if t not in (0, 1):
-                raise _CommandError(f"{head}: no tool T{t}")
-            return t
-
+    def _execute_setting(self, args: _Args) -> bool:
+        """Tool, E mode, steps/mm, feed limit, soft limits and position (the modal settings); False if not one."""
+        head = args.head
         if head in ("T0", "T1"):
             self.v.tool = int(head[1])
         elif head == "M83":
@@ -395,57 +413,75 @@ class SimulatedRig:
         elif head == "M82":
             self.v.relative_e = False
         elif head == "M92":
-            self.v.steps_per_mm[tool_of()] = num("E")
+            self.v.steps_per_mm[args.tool(self.v.tool)] = args.num("E")
         elif head == "M203":
-            self.v.max_feed_mm_s[tool_of()] = num("E")
+            self.v.max_feed_mm_s[args.tool(self.v.tool)] = args.num("E")
         elif head == "M201" or head in ("M500", "M400", "M84", "M17", "M18", "M204", "M302", "M117"):
             pass
         elif head == "M771":
-            self.v.limits_mm[tool_of()] = (num("S", 0.0), num("L"))
+            self.v.limits_mm[args.tool(self.v.tool)] = (args.num("S", 0.0), args.num("L"))
         elif head == "G92":
-            self.position[self.v.tool] = int(round(num("E", 0.0) * self.v.steps_per_mm[self.v.tool]))
-        elif head in ("G1", "G0"):
-            if "E" not in w:
-                return
-            if not self.v.relative_e:
-                raise _CommandError("absolute E is not supported by the syringe firmware; send M83 first")
-            tool = self.v.tool
-            spmm = self.v.steps_per_mm[tool]
-            steps = int(round(num("E") * spmm))
-            new = self.position[tool] + steps
-            if tool in self.v.limits_mm:
-                low, high = self.v.limits_mm[tool]
-                if not (round(low * spmm) <= new <= round(high * spmm)):
-                    raise _CommandError(
-                        f"soft limit: T{tool} plunger would move to {new / spmm:.4f} mm, outside "
-                        f"[{low:.4f}, {high:.4f}] mm"
-                    )
-            pending = _Pending(number or 0, command, tool, steps, 0, 0.0, 0.0)
-            if number is not None:
-                self.pending = pending
-            self._progress_move(pending, number)
-            self.pending = None
+            self.position[self.v.tool] = int(round(args.num("E", 0.0) * self.v.steps_per_mm[self.v.tool]))
+        else:
+            return False
+        return True
+
+    def _execute_move(self, args: _Args, command: str, number: int | None) -> None:
+        """A relative plunger move (``G1 E``), refused outside the soft limits; recorded as pending while it runs."""
+        if "E" not in args.w:
+            return
+        if not self.v.relative_e:
+            raise _CommandError("absolute E is not supported by the syringe firmware; send M83 first")
+        tool = self.v.tool
+        spmm = self.v.steps_per_mm[tool]
+        steps = int(round(args.num("E") * spmm))
+        new = self.position[tool] + steps
+        if tool in self.v.limits_mm:
+            low, high = self.v.limits_mm[tool]
+            if not (round(low * spmm) <= new <= round(high * spmm)):
+                raise _CommandError(
+                    f"soft limit: T{tool} plunger would move to {new / spmm:.4f} mm, outside "
+                    f"[{low:.4f}, {high:.4f}] mm"
+                )
+        pending = _Pending(number or 0, command, tool, steps, 0, 0.0, 0.0)
+        if number is not None:
+            self.pending = pending
+        self._progress_move(pending, number)
+        self.pending = None
+
+    def _execute_action(self, args: _Args, command: str, number: int | None) -> bool:
+        """Moves, dwells, valves, jets, UV, cooler and operator pauses; False if ``args`` is none of them."""
+        head = args.head
+        if head in ("G1", "G0"):
+            self._execute_move(args, command, number)
         elif head == "G4":
-            seconds = num("S", 0.0) + num("P", 0.0) / 1000.0
+            seconds = args.num("S", 0.0) + args.num("P", 0.0) / 1000.0
             self._dwell(command, seconds, number)
         elif head == "M42":
-            self.v.pins[int(num("P"))] = int(num("S"))
+            self.v.pins[int(args.num("P"))] = int(args.num("S"))
         elif head == "M760":
-            self.punctures.append(int(num("P")))
-            self._sleep(num("S", 100.0) / 1000.0, number)
+            self.punctures.append(int(args.num("P")))
+            self._sleep(args.num("S", 100.0) / 1000.0, number)
         elif head == "M3":
-            self.set_uv(int(num("S", 255.0)))
+            self.set_uv(int(args.num("S", 255.0)))
         elif head == "M5":
             self.set_uv(0)
         elif head == "M106":
-            self.v.fan = int(num("S", 255.0))
+            self.v.fan = int(args.num("S", 255.0))
         elif head == "M107":
             self.v.fan = 0
         elif head == "M0" or head == "M1":
             self._emit("busy: paused for user")
-            self._emit("echo:" + command[len(parts[0]):].strip() + " (simulated operator: confirmed)")
-        elif head == "M110":
-            self.last = int(num("N"))
+            self._emit("echo:" + command[len(args.word):].strip() + " (simulated operator: confirmed)")
+        else:
+            return False
+        return True
+
+    def _execute_host(self, args: _Args) -> bool:
+        """Line counter, position, firmware info and the recovery pair M790/M791; False if not one of them."""
+        head = args.head
+        if head == "M110":
+            self.last = int(args.num("N"))
             if self.last == 0:  # a new run: forget the interrupted command and the settings record
                 self.pending = None
                 self.v.modal.clear()
@@ -459,11 +495,12 @@ class SimulatedRig:
             self._emit("Cap:ADVANCED_OK:1")
             self._emit("Cap:HOST_KEEPALIVE:1")
         elif head == "M790":
-            self._emit(format_state(self.state(int(num("Q", 0.0)))))
+            self._emit(format_state(self.state(int(args.num("Q", 0.0)))))
         elif head == "M791":
             self._complete_pending()
         else:
-            self._emit(f'echo:Unknown command: "{command}"')
+            return False
+        return True
 
     def _dwell(self, command: str, seconds: float, number: int | None, done: float = 0.0) -> None:
         pending = _Pending(number or 0, command, self.v.tool, 0, 0, seconds, done)
