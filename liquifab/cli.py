@@ -84,8 +84,12 @@ def _check(file: Path, all_errors: bool) -> None:
             for line in str(message).splitlines():
                 fail(f"error: {file}: {line}")
         raise typer.Exit(EXIT_USER_ERROR)
+    from liquifab.planning import check_warnings
+
     console = Console()
     console.print(summary_table(project))
+    for warning in check_warnings(project):
+        console.print(f"[yellow]warning[/yellow]: {warning}", highlight=False)
     if habitat is not None and habitat.is_assembly:
         plan = habitat.plan
         console.print(f"plan: {len(plan.steps)} steps, {plan.fixator_variants} fixator variant(s); first brick "

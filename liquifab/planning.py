@@ -135,3 +135,23 @@ def check_project(project: Project, layouts: bool = True) -> tuple[Habitat | Non
                 if habitat.is_assembly else ""
             problems.append(f"{where}{error}")
     return habitat, problems
+
+
+def check_warnings(project: Project) -> list[str]:
+    """What `check` can say without a solve that is not an error: the rig syringe refills each brick needs (a
+    number volume against the polymer syringe's capacity), and a rig the settings reject."""
+    from firmware_cfg import RigConfig, RigError
+    from firmware_cfg.settings import firmware_settings
+
+    try:
+        pump = firmware_settings(project.rig or RigConfig()).polymer
+    except RigError as error:
+        return [f"rig: {error}"]
+    warnings = []
+    for brick in project.bricks:
+        volume = brick.spec.volume
+        if isinstance(volume, float) and brick.spec.model == "shell" and volume > pump.capacity_mm3:
+            refills = int(-(-volume // pump.capacity_mm3)) - 1
+            warnings.append(f"{brick.name}: {volume / 1000:g} ml of polymer is more than the {pump.label} syringe holds "
+                            f"({pump.capacity_mm3 / 1000:g} ml): the program refills it {refills} time(s)")
+    return warnings

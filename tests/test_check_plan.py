@@ -68,3 +68,16 @@ def test_port_ring_override_in_an_assembly_is_an_error(tmp_path):
     text = brick("a", (0, 0, 0)) + brick("b", (1, 0, 0)) + '\n[fixator]\ninlet_ring = "+z#0"\n'
     run, _ = check(tmp_path, text)
     assert run.returncode == 1 and "fixator.inlet_ring" in run.stderr and "[assembly.ports]" in run.stderr
+
+
+def test_check_warns_about_syringe_refills(tmp_path):
+    """200 ml in a rig whose polymer syringe holds less: `check` says how often the program refills it — the same
+    count the process program plans."""
+    from firmware_cfg import BrickProcessInput, RigConfig, plan_program
+
+    text = '[brick]\nsize = 80.0\nvolume = 200000.0\n' + RING.replace("bricks.rings", "brick.rings").format(
+        faces='"all"', r_in=20.0)
+    run, _ = check(tmp_path, text)
+    assert run.returncode == 0, run.stderr
+    planned = plan_program(RigConfig(), [BrickProcessInput("b", 200000.0, 1000.0, 5.0, 40.0, ("+x#0",))]).steps[0]
+    assert f"refills it {planned.polymer.refills} time(s)" in " ".join(run.stdout.split())

@@ -139,3 +139,27 @@ def test_rig_stage_takes_its_numbers_from_the_solution(cli_output):
     assert f"| polymer volume | {summary['volume_mm3'] / 1000:.4f} | ml |" in sheet
     assert f"| inflation volume | {summary['inflation_volume_mm3'] / 1000:.4f} | ml |" in sheet
     assert Path(out / "rig.gcode").read_text().count("M760") == 6  # one puncture per ring membrane
+
+
+@pytest.mark.slow
+def test_a_solve_that_does_not_converge_is_written_with_pictures_and_marked_failed(tmp_path):
+    """Issue 15: three rings on +x +y +z at 60 ml pinch off. The run still writes solution.json (converged: false
+    and why), the last mesh and the report's pictures, marks solve FAILED, skips what needs a converged body, and
+    exits with 1."""
+    import json
+    import subprocess
+    import sys
+
+    project = tmp_path / "three.toml"
+    project.write_text('[brick]\nsize = 80.0\nvolume = 60000.0\n[[brick.rings]]\nface = ["+x", "+y", "+z"]\n'
+                       'r_in = 20.0\nr_out = 25.0\n[solver]\nedge_length_mm = 8.0\n')
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "liquifab", "build", str(project), "-o", str(out)],
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 1 and "stage solve failed" in run.stderr
+    solution = json.loads((out / "solution.json").read_text())
+    assert solution["converged"] is False and "pinches off" in solution["reason"]
+    assert (out / "solution.ply").is_file() and (out / "thickness.png").is_file() and (out / "report.html").is_file()
+    summary = json.loads((out / "summary.json").read_text())
+    status = {s["name"]: (s["ok"], s["skipped"]) for s in summary["stages"]}
+    assert status["solve"] == (False, False) and status["fixator"] == (False, True) and status["report"][0]

@@ -96,6 +96,8 @@ class Stage:
     help: str
     requires: tuple[str, ...]
     run: Callable[[Context], StageReport]
+    runs_after_failure: bool = False
+    """Run even when a requirement produced a FAILED result (the report: pictures of what did not converge)."""
 
 
 def available_stages() -> dict[str, Stage]:
@@ -157,7 +159,8 @@ def run_stages(context: Context, names: Iterable[str], stages: dict[str, Stage])
     done: list[tuple[str, StageReport]] = []
     for name in names:
         stage = stages[name]
-        failed = [r for r in stage.requires if r in context.reports and not context.reports[r].ok]
+        failed = [r for r in stage.requires if r in context.reports and not context.reports[r].ok
+                  and not (stage.runs_after_failure and not context.reports[r].skipped)]
         if failed:
             broken = [r for r in failed if not context.reports[r].skipped]
             idle = [r for r in failed if context.reports[r].skipped]

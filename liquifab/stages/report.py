@@ -216,4 +216,4 @@ def _viewer(context: Context, first) -> str | None:
 
 
 STAGE = Stage(name="report", help=STAGE_HELP.get("report", "Render pictures and write the self-contained report.html."),
-              requires=("solve",), run=run)
+              requires=("solve",), run=run, runs_after_failure=True)
