@@ -49,3 +49,14 @@ def main(console: Console) -> None:
     table.add_row("[bold]total (model + checks + export)", f"[bold]{total:.2f}", f"[bold]{total / TARGET_S:.2f}")
     console.print(table)
     console.print(f"{len(fixator.printed_parts)} printed parts, {len(files)} files, problems: {len(fixator.checks.problems)}")
+    from fixators import PrinterConfig
+    from fixators.slicer import slice_fixator, slicer_path
+
+    if slicer_path() is not None:  # optional ([fixator] slice_parts): not in the 15 s target
+        start = time.perf_counter()
+        sliced = slice_fixator(fixator, PrinterConfig().settings())
+        seconds = time.perf_counter() - start
+        grams = sum(r.filament_g or 0.0 for r in sliced.bom)
+        hours = sum(r.print_time_h or 0.0 for r in sliced.bom)
+        console.print(f"PrusaSlicer check (optional, two slices per part): {seconds:.1f} s "
+                      f"({seconds / len(fixator.printed_parts):.1f} s per part); {grams:.0f} g, {hours:.1f} h to print")

@@ -23,7 +23,12 @@ COLORS = {
     "plug": (0.20, 0.65, 0.30),
     "liquid": (0.40, 0.80, 0.95),
 }
-STANDARD_SCREW_LENGTHS = (4, 5, 6, 8, 10, 12, 14, 16, 20, 25, 30)
+STANDARD_SCREW_LENGTHS = (4, 5, 6, 8, 10, 12, 14, 16, 18, 20, 25, 30)
+"""Stock lengths of ISO 4762 / DIN 912 socket head cap screws M2–M4, mm."""
+SCREW_FLOOR_MM = 1.0
+"""Least distance from a screw's tip to the floor of its insert hole (issue 12): the screw never bottoms out."""
+MIN_ENGAGEMENT = 0.5
+"""Least thread engagement in a heat-set insert, as a fraction of the insert's length."""
 
 
 def face_tag(face: Face) -> str:
@@ -33,6 +38,39 @@ def face_tag(face: Face) -> str:
 def ring_tag(label: str) -> str:
     face, k = label.split("#")
     return f"{face_tag(Face(face))}{k}"
+
+
+PRINT_POSE_DIGITS = 4
+"""Decimals the print pose is rounded to (0.1 µm; the rotations are exact): what fixator.json writes, so the file and
+the STL agree exactly."""
+
+
+def print_pose(mesh: trimesh.Trimesh, face: Face, role: str) -> tuple[tuple[tuple[float, ...], ...], str]:
+    """The print pose of a part as ``print_to_frame`` (4×4, print coordinates → fixator frame) and the face on the bed.
+
+    Panels print flat with their inner face (towards the cube) on the bed; rings and plugs upside down, with their
+    top (tabs, cap) on the bed, so the knife edges and the wetted annulus are the last layers, far from the bed,
+    and every feature rises from what is below it (the fittings are recessed, the O-ring groove has a 45° flank).
+    The part is centred on x = y = 0 with its lowest point at z = 0.
+
+        >>> print_pose(part.mesh, Face.PX, "ring")[1]
+        'top (tabs) on the bed'
+    """
+    n = np.array(face.normal, float)
+    up = n if role == "panel" else -n
+    x = np.array(face.u_axis, float)
+    y = np.cross(up, x)
+    rotation = np.vstack([x, y, up])  # frame -> print
+    points = np.asarray(mesh.vertices) @ rotation.T
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    shift = -np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    to_frame = np.eye(4)
+    to_frame[:3, :3] = rotation.T
+    to_frame[:3, 3] = -rotation.T @ shift
+    matrix = tuple(tuple(round(float(v), PRINT_POSE_DIGITS) + 0.0 for v in row) for row in to_frame)
+    bed = ("inner face (towards the cube) on the bed" if role == "panel" else
+           "cap on the bed" if role.startswith("plug") else "top (tabs) on the bed")
+    return matrix, bed
 
 
 def to_mesh(part, tolerance: float) -> trimesh.Trimesh:
@@ -78,7 +116,9 @@ def _part_mesh_check(part: FixatorPart, lay: Layout, liquid: SolveResult, liquid
     c_min, c_where = ck.clearance(mesh, pts, liquid, exempt_ring=ring, pin_zone=lay.pin_zone, liquid_points=liquid_pts)
     lo, hi = mesh.bounds
     size = tuple(float(x) for x in (hi - lo))
-    fit, _ = ck.fits(size, lay.printer.build_volume_mm)
+    printed = part.print_mesh().bounds if part.print_to_frame is not None else mesh.bounds
+    print_size = tuple(float(x) for x in (printed[1] - printed[0]))
+    fit, _ = ck.fits(print_size, lay.printer.build_volume_mm, upright=part.print_to_frame is not None)
     solids = part.solid.solids()
     valid = bool(part.solid.is_valid) and len(solids) == 1 and part.solid.volume > 0
     return PartCheck(
@@ -110,7 +150,10 @@ def check_parts(parts: tuple[FixatorPart, ...], lay: Layout, liquid: SolveResult
             problems.append(f"{part.name}: wall {pc.wall_min_mm:.2f} mm < minimum {lay.printer.min_wall_mm:g} mm "
                             f"at {_xyz(pc.wall_min_where)}")
         if not pc.fits_build_volume:
-            problems.append(f"{part.name}: does not fit the build volume: {ck.fits(pc.size_mm, lay.printer.build_volume_mm)[1]}")
+            upright = part.print_to_frame is not None
+            size = tuple(float(x) for x in np.ptp(part.print_mesh().bounds if upright else part.mesh.bounds, axis=0))
+            problems.append(f"{part.name}: does not fit the build volume in its print pose: "
+                            f"{ck.fits(size, lay.printer.build_volume_mm, upright)[1]}; {_fitting_profiles(size, upright)}")
         if pc.clearance_min_mm < margin:
             what = "cuts into the liquid" if pc.clearance_min_mm < 0 else "is too close to the liquid"
             problems.append(f"{part.name}: {what}: clearance {pc.clearance_min_mm:.2f} mm < margin {margin:g} mm "
@@ -134,51 +177,116 @@ def check_parts(parts: tuple[FixatorPart, ...], lay: Layout, liquid: SolveResult
         problems=tuple(problems))
 
 
+def _fitting_profiles(size: tuple[float, float, float], upright: bool = True) -> str:
+    """Which shipped printer profiles a part of print-pose ``size`` fits, else the bed it needs, mm.
+
+        >>> _fitting_profiles((215.0, 215.0, 8.0))
+        'it fits printer profile fdm'
+    """
+    from fixators.profiles import printer_table
+
+    fitting = [name for name, row in printer_table().items() if ck.fits(size, tuple(row["build_volume_mm"]), upright)[0]]
+    if fitting:
+        return f"it fits printer profile {' or '.join(fitting)}"
+    need = " × ".join(f"{x:.0f}" for x in (sorted(size[:2], reverse=True) + [size[2]] if upright else sorted(size, reverse=True)))
+    shipped = ", ".join(f"{name} {' × '.join(f'{x:g}' for x in row['build_volume_mm'])}"
+                        for name, row in printer_table().items())
+    return (f"no shipped printer profile fits it ({shipped} mm): set printer.build_volume_mm to a printer with at least "
+            f"{need} mm (panels are not split into pieces yet)")
+
+
 def _xyz(p) -> str:
     return "(" + ", ".join(f"{x:.1f}" for x in p) + ") mm"
 
 
-def _screw_length(need: float) -> int:
-    for length in STANDARD_SCREW_LENGTHS:
-        if length >= need - 0.5:
-            return length
-    return STANDARD_SCREW_LENGTHS[-1]
+def screw_length(clamped: float, hole_depth: float, insert_length: float, size: str) -> tuple[int, float, float]:
+    """The longest stock screw through ``clamped`` mm into an insert hole ``hole_depth`` deep that leaves
+    :data:`SCREW_FLOOR_MM` to the hole floor and engages at least :data:`MIN_ENGAGEMENT` of the insert: (length,
+    engagement, distance to the floor), mm. Raises :class:`FixatorError` when no stock length does.
+
+        >>> screw_length(4.0, 6.7, 5.7, "M3")
+        (8, 4.0, 2.7)
+    """
+    fitting = [n for n in STANDARD_SCREW_LENGTHS if clamped + MIN_ENGAGEMENT * insert_length - 1e-9 <= n
+               <= clamped + hole_depth - SCREW_FLOOR_MM + 1e-9]
+    if not fitting:
+        raise FixatorError(f"fixator.fastener: no stock {size} screw length ({', '.join(map(str, STANDARD_SCREW_LENGTHS))} mm) "
+                           f"goes through {clamped:g} mm and ≥ {MIN_ENGAGEMENT * insert_length:g} mm into a "
+                           f"{hole_depth:g} mm insert hole leaving {SCREW_FLOOR_MM:g} mm to its floor")
+    n = max(fitting)
+    return n, round(n - clamped, 3), round(clamped + hole_depth - n, 3)
+
+
+def fasteners(lay: Layout) -> dict[str, dict]:
+    """The screws of the fixture by use (``ring`` tabs per tab thickness, panel ``joint``): length, count,
+    clamped thickness, engagement, tip-to-floor distance (mm) — what the BOM lists and the model has.
+
+        >>> fasteners(lay)["joint"]["length_mm"]
+        12
+    """
+    from fixators.layout import INSERT_HOLE_EXTRA_MM
+
+    fast = lay.fastener
+    hole = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
+    uses: dict[str, dict] = {}
+    for r in lay.rings:
+        tab = r.f + r.recess
+        key = f"ring tab {tab:g} mm"
+        length, engagement, floor = screw_length(tab, hole, fast["insert_length_mm"], lay.config.fastener)
+        entry = uses.setdefault(key, {"length_mm": length, "count": 0, "clamped_mm": tab, "engagement_mm": engagement,
+                                      "floor_mm": floor, "hole_depth_mm": hole, "rings": []})
+        entry["count"] += len(r.screw_angles)
+        entry["rings"].append(r.label)
+    if lay.joints:
+        length, engagement, floor = screw_length(lay.s, hole, fast["insert_length_mm"], lay.config.fastener)
+        uses["joint"] = {"length_mm": length, "count": len(lay.joints), "clamped_mm": lay.s, "engagement_mm": engagement,
+                         "floor_mm": floor, "hole_depth_mm": hole, "rings": []}
+    return uses
 
 
 def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomRow, ...]:
-    rows = [BomRow(part=p.name, kind="printed", material=p.material, quantity=1, notes=p.role) for p in parts if p.printed]
+    """The bill of materials: printed parts, screws, inserts, O-rings (AS568 dash numbers), fittings, UV source.
+
+        >>> [r.kind for r in bill_of_materials(lay, parts)][-1]
+        'equipment'
+    """
+    rows = [BomRow(part=p.name, kind="printed", material=p.material, quantity=1, notes=f"{p.role}; prints {p.bed_face}")
+            for p in parts if p.printed]
     size = lay.config.fastener
     fast = lay.fastener
-    ring_screws = sum(len(r.screw_angles) for r in lay.rings)
-    joint_screws = len(lay.joints)
-    ring_len = _screw_length(lay.config.flange_thickness_mm + fast["insert_length_mm"] * 0.8)
-    joint_len = _screw_length(lay.s + fast["insert_length_mm"] * 0.8)
-    if ring_screws:
-        rows.append(BomRow(part=f"{size}x{ring_len} socket head screw", kind="fastener", material="stainless steel A2",
-                           quantity=ring_screws, notes="ring tabs to panel (ISO 4762)"))
-    if joint_screws:
-        rows.append(BomRow(part=f"{size}x{joint_len} socket head screw", kind="fastener", material="stainless steel A2",
-                           quantity=joint_screws, notes="panel to panel at the cube edges (ISO 4762)"))
+    uses = fasteners(lay)
+    total = 0
+    for key, use in sorted(uses.items(), key=lambda kv: kv[1]["length_mm"]):
+        total += use["count"]
+        where = ("panel to panel at the cube edges" if key == "joint"
+                 else f"{key} to panel (rings {', '.join(use['rings'])})")
+        rows.append(BomRow(part=f"{size}x{use['length_mm']} socket head screw", kind="fastener", material="stainless steel A2",
+                           quantity=use["count"],
+                           notes=f"ISO 4762; {where}; {use['engagement_mm']:g} mm in the insert, tip "
+                                 f"{use['floor_mm']:g} mm above the hole floor"))
     rows.append(BomRow(part=f"{size} heat-set insert {fast['insert_outer_mm']:g}x{fast['insert_length_mm']:g}", kind="fastener",
-                       material="brass", quantity=ring_screws + joint_screws,
-                       notes=f"hole Ø{fast['insert_hole_mm']:g} mm, {fast['insert_length_mm'] + 1:g} mm deep"))
-    cord = lay.config.oring_cord_mm
+                       material="brass", quantity=total,
+                       notes=f"hole Ø{fast['insert_hole_mm']:g} mm, {uses[next(iter(uses))]['hole_depth_mm']:g} mm deep"))
     for p in parts:
         if p.role.startswith("plug"):
-            ring = lay.ring(p.ring)
-            groove_d = 2 * (ring.r_bore - lay.oring["groove_depth_mm"])
-            rows.append(BomRow(part=f"O-ring {groove_d / 1.03:.1f} x {cord:g} mm", kind="o-ring", material="NBR 70 / FKM",
-                               quantity=1, notes=f"{p.name}: groove Ø{groove_d:.2f} × {lay.oring['groove_width_mm']:g} mm, "
-                                                 f"{lay.oring['standard']}, stretch ≈ 3 %"))
+            g = lay.ring(p.ring).gland
+            rows.append(BomRow(part=f"O-ring {g.dash} ({g.id_mm:g} x {g.cord_mm:g} mm)", kind="o-ring", material="NBR 70",
+                               quantity=1, notes=f"{p.name}: groove Ø{g.groove_diameter_mm:.2f} × {g.groove_width_mm:g} mm in a "
+                                                 f"Ø{g.bore_diameter_mm:.2f} mm bore; squeeze {g.squeeze:.0%} "
+                                                 f"({g.squeeze_min:.1%}–{g.squeeze_max:.1%} over ±{g.tolerance_mm:g} mm), "
+                                                 f"stretch {g.stretch:.0%}, fill ≤ {g.fill_max:.0%}"))
     fitting = lay.config.fitting
     n_fit = 1 + (1 if lay.ports["inflation"] else 0)
     if fitting == "luer-lock":
         rows.append(BomRow(part="male Luer lock connector / syringe", kind="fitting", material="PP", quantity=n_fit,
-                           notes="mates the printed female Luer lock ports (inlet, inflation)"))
+                           notes="mates the printed recessed female Luer lock ports (inlet, inflation)"))
     else:
+        from fixators.layout import barb_radii
+
         hid = lay.config.hose_inner_diameter_mm
+        stem, crest = barb_radii(lay.config, lay.printer)
         rows.append(BomRow(part=f"silicone hose ID {hid:g} mm", kind="fitting", material="silicone", quantity=n_fit,
-                           notes="onto the printed hose barbs (inlet, inflation)"))
+                           notes=f"onto the printed hose barbs (inlet, inflation): stem Ø{2 * stem:g}, crest Ø{2 * crest:g} mm"))
     rows.append(BomRow(part=f"UV source ≤ Ø{lay.config.uv_source_diameter_mm:g} mm", kind="equipment", material="-",
                        quantity=1, notes=f"enters through ring {lay.ports['illumination']} after the sealing plug is removed"))
     return tuple(rows)
@@ -208,9 +316,11 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
         if printed and len(solid.solids()) != 1:
             raise FixatorError(f"fixator: part {name} came out in {len(solid.solids())} pieces (geometry conflict)")
         face = face or (Face(ring.split("#")[0]) if ring else None)
+        mesh = to_mesh(solid, tol)
+        pose, bed = print_pose(mesh, face, role) if printed else (None, "")
         parts.append(FixatorPart(name=name, material=settings.material if printed else "liquid photopolymer (reference)",
-                                 color=color, printed=printed, solid=solid, mesh=to_mesh(solid, tol), role=role, ring=ring,
-                                 face=face))
+                                 color=color, printed=printed, solid=solid, mesh=mesh, role=role, ring=ring,
+                                 face=face, print_to_frame=pose, bed_face=bed))
 
     for face in lay.panel_faces:
         add(f"panel_{face_tag(face)}", "panel", COLORS["panel"], geo.panel_part(lay, face), face=face)
@@ -233,10 +343,17 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
                     role="reference"))
     t3 = time.perf_counter()
     bom = bill_of_materials(lay, tuple(parts))
-    return Fixator(parts=tuple(parts), checks=checks, bom=bom, ports=dict(lay.ports),
+    fixator = Fixator(parts=tuple(parts), checks=checks, bom=bom, ports=dict(lay.ports),
                    settings={"printer": settings.__dict__, "fixator": config.model_dump(),
+                             "glands": {r.label: r.gland.to_dict() for r in lay.rings if r.gland},
+                             "screws": fasteners(lay),
                              "knife_height_mm": lay.rings[0].knife_h, "flange_height_mm": lay.c,
                              "pin_zone_mm": lay.pin_zone, "held_faces": [f.value for f in lay.held_faces],
                              "against_cured": [f.value for f in Face if f in set(Face(x) for x in against_cured)],
                              "panels": [f.value for f in lay.panel_faces]},
                    timings={"model_s": t1 - t0, "checks_s": t2 - t1, "reference_s": t3 - t2})
+    if config.slice_parts:
+        from fixators.slicer import slice_fixator
+
+        fixator = slice_fixator(fixator, settings)
+    return fixator

@@ -118,10 +118,16 @@ def uv_line_of_sight(liquid, start, diameter: float, steps: int = 200) -> float:
     return float(d.min())
 
 
-def fits(size: tuple[float, float, float], volume: tuple[float, float, float]) -> tuple[bool, str]:
-    """Whether an axis-aligned box fits the build volume in some axis-aligned orientation; else which axis fails."""
+def fits(size: tuple[float, float, float], volume: tuple[float, float, float], upright: bool = False) -> tuple[bool, str]:
+    """Whether an axis-aligned box fits the build volume in some axis-aligned orientation (``upright``: z stays z,
+    only x and y may swap — a part in its print pose); else which axis fails.
+
+        >>> fits((215.0, 215.0, 8.0), (218.0, 123.0, 250.0), upright=True)[0]
+        False
+    """
     best = None
-    for perm in itertools.permutations(range(3)):
+    perms = [(0, 1, 2), (1, 0, 2)] if upright else list(itertools.permutations(range(3)))
+    for perm in perms:
         excess = [size[perm[k]] - volume[k] for k in range(3)]
         worst = max(excess)
         if best is None or worst < best[0]:

@@ -132,8 +132,10 @@ def _stl(mesh, path: Path, name: str) -> None:
     path.write_bytes(header + struct.pack("<I", len(tri)) + data.tobytes())
 
 
-def _3mf(part, path: Path, material: str) -> None:
-    mesh = part.mesh
+def _3mf(part, path: Path, material: str, bed_centre: tuple[float, float]) -> None:
+    """The part in its print pose as a 3MF (core spec): its name, material and colour, one build item placed at
+    the bed centre ``bed_centre`` (x, y mm)."""
+    mesh = part.print_mesh()
     r, g, b = (int(round(c * 255)) for c in part.color)
     vertices = "\n".join(f'<vertex x="{x:.5f}" y="{y:.5f}" z="{z:.5f}"/>' for x, y, z in np.asarray(mesh.vertices))
     triangles = "\n".join(f'<triangle v1="{a}" v2="{b_}" v3="{c}"/>' for a, b_, c in np.asarray(mesh.faces))
@@ -141,6 +143,7 @@ def _3mf(part, path: Path, material: str) -> None:
 <model unit="millimeter" xml:lang="en-US" xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">
 <metadata name="Title">{part.name}</metadata>
 <metadata name="Application">LiquiFab CAD</metadata>
+<metadata name="Description">{part.role}; {material}; prints {part.bed_face}</metadata>
 <resources>
 <basematerials id="1"><base name="{material}" displaycolor="#{r:02X}{g:02X}{b:02X}"/></basematerials>
 <object id="2" name="{part.name}" type="model" pid="1" pindex="0">
@@ -154,7 +157,7 @@ def _3mf(part, path: Path, material: str) -> None:
 </mesh>
 </object>
 </resources>
-<build><item objectid="2"/></build>
+<build><item objectid="2" transform="1 0 0 0 1 0 0 0 1 {bed_centre[0]:g} {bed_centre[1]:g} 0"/></build>
 </model>
 """
     content_types = """<?xml version="1.0" encoding="UTF-8"?>
@@ -179,6 +182,15 @@ def _3mf(part, path: Path, material: str) -> None:
     path.write_bytes(buffer.getvalue())
 
 
+def write_3mf(part, path: Path, printer) -> None:
+    """Write ``part`` as a 3MF in its print pose, placed at the centre of ``printer``'s bed.
+
+        >>> write_3mf(fixator.part("panel_px"), Path("panel_px.3mf"), PrinterConfig().settings())   # doctest: +SKIP
+    """
+    x, y, _ = printer.build_volume_mm
+    _3mf(part, Path(path), part.material, (float(x) / 2, float(y) / 2))
+
+
 def _round(value):
     if isinstance(value, float):
         return None if not math.isfinite(value) else round(value, 4)
@@ -190,7 +202,10 @@ def _round(value):
 
 
 def check_report(fixator: Fixator) -> dict:
+    """fixator.json: ports, every check, each part's print pose (``print_to_frame``: STL/3MF coordinates → the
+    fixator's frame) and the settings used."""
     c = fixator.checks
+    poses = {p.name: (p.print_to_frame, p.bed_face) for p in fixator.printed_parts}
     return _round({
         "ok": c.ok,
         "problems": list(c.problems),
@@ -204,7 +219,8 @@ def check_report(fixator: Fixator) -> dict:
                            "wall_min_where_mm": p.wall_min_where, "wall_ok": p.wall_ok, "bbox_mm": p.bbox_mm,
                            "size_mm": p.size_mm, "fits_build_volume": p.fits_build_volume,
                            "clearance_min_mm": p.clearance_min_mm, "clearance_where_mm": p.clearance_where,
-                           "volume_mm3": p.volume_mm3} for p in c.parts},
+                           "volume_mm3": p.volume_mm3, "print_to_frame": poses[p.name][0],
+                           "print_bed_face": poses[p.name][1]} for p in c.parts},
         "settings": fixator.settings,
     })
 
@@ -214,26 +230,34 @@ def write_outputs(directory: Path, fixator: Fixator) -> list[Path]:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
+    volume = fixator.settings.get("printer", {}).get("build_volume_mm", (220.0, 220.0, 250.0))
+    bed = (float(volume[0]) / 2, float(volume[1]) / 2)
     step = directory / "fixator.step"
     _step(fixator, step)
     written.append(step)
     for part in fixator.printed_parts:
         stl = directory / f"{part.name}.stl"
-        _stl(part.mesh, stl, part.name)
+        _stl(part.print_mesh(), stl, part.name)
         tmf = directory / f"{part.name}.3mf"
-        _3mf(part, tmf, part.material)
+        _3mf(part, tmf, part.material, bed)
         written += [stl, tmf]
     rows = fixator.bom
     bom_csv = directory / "bom.csv"
     with bom_csv.open("w", newline="") as handle:
         writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(["part", "kind", "material", "quantity", "notes"])
+        writer.writerow(["part", "kind", "material", "quantity", "notes", "print_time_h", "filament_g"])
         for r in rows:
-            writer.writerow([r.part, r.kind, r.material, r.quantity, r.notes])
+            writer.writerow([r.part, r.kind, r.material, r.quantity, r.notes,
+                             "" if r.print_time_h is None else f"{r.print_time_h:g}",
+                             "" if r.filament_g is None else f"{r.filament_g:g}"])
     written.append(bom_csv)
     bom_md = directory / "bom.md"
-    lines = ["# Fixator bill of materials", "", "| part | kind | material | qty | notes |", "|---|---|---|---:|---|"]
-    lines += [f"| {r.part} | {r.kind} | {r.material} | {r.quantity} | {r.notes} |" for r in rows]
+    lines = ["# Fixator bill of materials", "", "| part | kind | material | qty | print time (h) | filament (g) | notes |",
+             "|---|---|---|---:|---:|---:|---|"]
+    for r in rows:
+        hours = "" if r.print_time_h is None else f"{r.print_time_h:.2f}"
+        grams = "" if r.filament_g is None else f"{r.filament_g:.1f}"
+        lines.append(f"| {r.part} | {r.kind} | {r.material} | {r.quantity} | {hours} | {grams} | {r.notes} |")
     lines += ["", f"Ports: inlet on ring {fixator.ports['inlet']}, inflation on ring {fixator.ports['inflation']}, "
                   f"illumination (sealing plug) on ring {fixator.ports['illumination']}.", ""]
     bom_md.write_text("\n".join(lines))

@@ -42,33 +42,74 @@ def _segment(p0, p1, r: float) -> bd.Part:
     return plane * bd.Cylinder(r, d.length, align=_MIN) + bd.Pos(*p0) * bd.Sphere(r) + bd.Pos(*p1) * bd.Sphere(r)
 
 
-def fitting_boss(kind: str, lay: Layout, channel_r: float) -> tuple[bd.Part, bd.Part]:
-    """(solid, bore) of a fitting standing on z = 0 along +z in a local frame."""
-    wall = lay.printer.min_wall_mm
+LEAD_IN_ANGLE_DEG = 20.0
+"""Lead-in chamfer of the plug bore (from the axis): 15–20° lets the O-ring enter without being cut (Parker O-Ring
+Handbook ORD 5700, lead-in chamfers)."""
+LEAD_IN_LENGTH_MM = 1.5
+"""Axial length of the bore's lead-in chamfer: more than the Parker minimum for cords up to 3.53 mm (1.1–1.8 mm at
+15–20°), so the squeezed cord is guided before it meets the bore."""
+PRY_NOTCH_MM = (6.0, 1.5, 2.0)
+"""Width, height and radial depth of the two pry notches under a plug's cap rim: a flat screwdriver levers the plug
+out against its O-ring. They open towards the ring top, i.e. upwards when the plug prints cap-down."""
+CAP_THICKNESS_MM = 4.0
+"""Cap of a plug resting on the ring top (axial stop and the pry notches), without the fitting recess."""
+def roof_angle(lay: Layout) -> float:
+    """Angle from vertical of every designed overhang, degrees (:func:`fixators.layout.roof_angle_deg`).
+
+        >>> roof_angle(lay)
+        35.0
+    """
+    from fixators.layout import roof_angle_deg
+
+    return roof_angle_deg(lay.printer.max_overhang_deg)
+
+
+def _rise(lay: Layout, run: float) -> float:
+    """Height over which a roof at :func:`roof_angle` covers a radial ``run``."""
+    return run / math.tan(math.radians(roof_angle(lay)))
+
+
+def recessed_fitting(kind: str, lay: Layout, channel_r: float) -> tuple[bd.Part, bd.Part]:
+    """(pocket, bore) of a fitting recessed into a block whose outer face is z = ``fitting_recess`` (local frame,
+    the block's material below that face, the channel arriving at z < 0). Cut the pocket, add nothing: the boss is
+    what the pocket leaves standing. The pocket's roof is a cone at :func:`roof_angle` and the boss tip is flush with
+    the outer face, so the part prints support-free with that face on the bed (the bore's flat end is a short bridge)."""
+    from fixators.layout import LUER_BOSS_R_MM, barb_radii, fitting_pocket_radius, fitting_recess
+
+    h = fitting_recess(lay.config)
+    pocket_r = fitting_pocket_radius(lay.config, lay.printer)
     if kind == "luer-lock":
-        # Female Luer lock: 6 % taper bore (ISO 80369-7), 4.27 mm at the mouth, 7.5 mm deep, two lock lugs.
-        h = 8.0
-        body = _cyl(4.0, 0.0, h)
-        lugs = bd.Pos(0, 0, h - 1.6) * bd.Box(10.5, 2.4, 1.6, align=_MIN)
-        mouth = 4.27 / 2
-        depth = 7.5
-        bore = bd.Pos(0, 0, h - depth) * bd.Cone(mouth - 0.03 * depth, mouth, depth, align=_MIN)
-        bore = bore + _cyl(mouth - 0.03 * depth, -2.0, h - depth + 0.01) + _cyl(mouth + 0.01, h - 0.001, h + 1.0)
-        return body + lugs, bore
-    hose = lay.config.hose_inner_diameter_mm
-    stem = max(hose, 2 * channel_r + 2 * wall) / 2
-    barb = stem + 0.4
-    h = 11.0
-    body = _cyl(stem, 0.0, h)
-    for z in (4.0, 8.0):
-        body = body + bd.Pos(0, 0, z) * bd.Cone(barb, stem, 2.5, align=_MIN)
+        boss_r = LUER_BOSS_R_MM
+        roof = _rise(lay, pocket_r - boss_r)
+        pocket = (bd.Pos(0, 0, 0) * bd.Cone(boss_r, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + 1.0)
+                  - _cyl(boss_r, -1.0, h + 2.0))
+        # the two lock lugs at the tip (ISO 80369-7 female lock), left standing in the pocket
+        lugs = bd.Pos(0, 0, h - 1.6) * bd.Box(10.5, 2.4, 1.6 + 1.0, align=_MIN) - _cyl(boss_r - 0.01, h - 2.0, h + 2.0)
+        pocket = pocket - lugs
+        # female Luer bore: 6 % taper (4.27 mm at the mouth, 7.5 mm deep), then a cylinder down to the channel
+        mouth, depth = 4.27 / 2, 7.5
+        r_deep = mouth - 0.03 * depth
+        bore = bd.Pos(0, 0, h - depth) * bd.Cone(r_deep, mouth, depth, align=_MIN) + _cyl(mouth + 0.01, h - 0.001, h + 1.0)
+        # swallows the channel's end (at z = -1); its flat end is a 3.8 mm bridge when printed upside down
+        bore = bore + _cyl(r_deep, -2.0, h - depth + 0.01)
+        return pocket, bore
+    stem, crest = barb_radii(lay.config, lay.printer)
+    barb_len = 2.5
+    boss = _cyl(stem, -1.0, h + 2.0)
+    for z in (h - 4.0 - barb_len, h - 8.0 - barb_len):
+        # crest towards the part, tapering to the stem towards the tip: the hose goes on from the tip and is held
+        boss = boss + bd.Pos(0, 0, z) * bd.Cone(crest, stem, barb_len, align=_MIN)
+    roof = _rise(lay, pocket_r - stem)
+    pocket = bd.Cone(stem, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + 1.0) - boss
     bore = _cyl(channel_r, -2.0, h + 1.0)
-    return body, bore
+    return pocket, bore
 
 
 def ring_part(lay: Layout, ring: RingLayout) -> bd.Part:
+    """One ring part in the brick frame: knife-edged wetted annulus, tube, spigot, tabs, and on the inlet ring the
+    inlet channel and the recessed fitting (its flange thickened by ``ring.recess``)."""
     c, s, f = ring.c, ring.s, ring.f
-    top = c + s + f
+    top = ring.height
     pts = [(ring.r_in, 0.0), (ring.r_out, 0.0), (ring.r_tube, ring.knife_h), (ring.r_tube, c), (ring.r_spigot, c),
            (ring.r_spigot, top), (ring.r_bore, top), (ring.r_bore, ring.knife_h)]
     body = bd.revolve(bd.Plane.XZ * bd.Polygon(*pts, align=None), bd.Axis.Z)
@@ -84,50 +125,98 @@ def ring_part(lay: Layout, ring: RingLayout) -> bd.Part:
         hole = _cyl(hole_r, c + s - 0.5, top + 0.5, x, y)
         cuts = hole if cuts is None else cuts + hole
     if ring.inlet:
+        from fixators.layout import fitting_pocket_radius
+
         channel_r = lay.config.inlet_channel_diameter_mm / 2
         bx, by = _polar(ring.r_boss, ring.boss_angle)
         mx, my = _polar(ring.r_mid, ring.boss_angle)
-        boss_tab = _tab(ring.r_boss, ring.boss_angle, 4.0 + 1.0 if lay.config.fitting == "luer-lock" else 4.0, c + s, top)
+        boss_tab = _tab(ring.r_boss, ring.boss_angle, fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm,
+                        c + s, top)
         tabs = boss_tab if tabs is None else tabs + boss_tab
-        boss, bore = fitting_boss(lay.config.fitting, lay, channel_r)
-        body = body + bd.Pos(bx, by, top) * boss
+        base = c + s + f  # the fitting stands on the old flange top, recessed into the thickened flange
+        pocket, bore = recessed_fitting(lay.config.fitting, lay, channel_r)
         z_turn = c + s + 0.5
-        channel = _cyl(channel_r, -1.0, z_turn, mx, my) + _segment((mx, my, z_turn), (bx, by, top - 1.0), channel_r)
-        channel = channel + bd.Pos(bx, by, top) * bore
+        channel = _cyl(channel_r, -1.0, z_turn, mx, my) + _segment((mx, my, z_turn), (bx, by, base - 1.0), channel_r)
+        channel = channel + bd.Pos(bx, by, base) * (bore + pocket)
         cuts = channel if cuts is None else cuts + channel
     if tabs is not None:
         body = body + tabs
     bore_clear = _cyl(ring.r_bore, ring.knife_h - 0.01, top + 20.0)
+    if ring.plug:
+        # the seal bore (widened to the O-ring's gland over a conical step: support-free upside down) and its lead-in
+        widen = ring.r_seal - ring.r_bore
+        step = _rise(lay, widen)
+        lead = LEAD_IN_LENGTH_MM * math.tan(math.radians(LEAD_IN_ANGLE_DEG))
+        seal = _cyl(ring.r_seal, c, top - LEAD_IN_LENGTH_MM + 0.001)
+        if widen > 1e-6:
+            seal = seal + bd.Pos(0, 0, c - step) * bd.Cone(ring.r_bore, ring.r_seal, step + 0.001, align=_MIN)
+        bore_clear = bore_clear + seal + bd.Pos(0, 0, top - LEAD_IN_LENGTH_MM) * bd.Cone(
+            ring.r_seal, ring.r_seal + lead, LEAD_IN_LENGTH_MM + 0.001, align=_MIN) + _cyl(ring.r_seal + lead, top, top + 1.0)
     body = body - bore_clear
     if cuts is not None:
         body = body - cuts
     return face_plane(ring.geo.face, 0.0, lay.half, ring.uv) * body
 
 
+def gland_groove(body_r: float, groove_r: float, z0: float, width: float, flank_deg: float) -> bd.Part:
+    """The void of a radial O-ring groove on a plug body of radius ``body_r``: groove bottom ``groove_r`` from
+    ``z0`` to ``z0 + width``, its flank towards the plug tip (z < z0) at ``flank_deg`` from the axis, so the groove
+    prints without support with the cap on the bed."""
+    outer = body_r + 1.0
+    drop = (outer - groove_r) / math.tan(math.radians(flank_deg))
+    pts = [(groove_r, z0), (groove_r, z0 + width), (outer, z0 + width), (outer, z0 - drop)]
+    return bd.revolve(bd.Plane.XZ * bd.Polygon(*pts, align=None), bd.Axis.Z)
+
+
 def plug_part(lay: Layout, ring: RingLayout, with_inflation: bool, with_seal: bool = True) -> bd.Part:
-    """A plug closing the ring bore: O-ring gland on its body, a cap resting on the ring top, optional inflation port."""
+    """A plug closing the ring bore: O-ring gland on its body, a cap resting on the ring top with a grip slot, or
+    the recessed inflation port fitting. Prints with the cap face on the bed."""
+    from fixators.layout import fitting_pocket_radius, fitting_recess
+
     clr = lay.printer.clearance_mm
     top = ring.height
-    body_r = ring.r_bore - clr
+    body_r = ring.r_seal - clr
     bottom = ring.c
-    cap_r = ring.r_bore + 2.0
-    plug = _cyl(body_r, bottom, top) + _cyl(cap_r, top, top + 3.0)
-    cord = lay.config.oring_cord_mm
-    depth, width = lay.oring["groove_depth_mm"], lay.oring["groove_width_mm"]
-    groove_z = bottom + 0.5 * (top - bottom) - width / 2
+    cap_r = ring.r_seal + 2.0
+    gland = ring.gland
+    if with_inflation:
+        cap_r = max(cap_r, fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm)
+        cap_t = CAP_THICKNESS_MM + fitting_recess(lay.config)
+    else:
+        cap_t = CAP_THICKNESS_MM
+    plug = _cyl(body_r, bottom, top + 0.01) + _cyl(cap_r, top, top + cap_t)
     if with_seal:
-        groove = _cyl(body_r + 1.0, groove_z, groove_z + width) - _cyl(ring.r_bore - depth, groove_z - 1, groove_z + width + 1)
-        plug = plug - groove
-    del cord
+        flank = _rise(lay, body_r - gland.groove_diameter_mm / 2)
+        z0 = bottom + 0.5 * (top - bottom) - gland.groove_width_mm / 2 + flank / 2
+        plug = plug - gland_groove(body_r, gland.groove_diameter_mm / 2, z0, gland.groove_width_mm, roof_angle(lay))
     if with_inflation:
         channel_r = lay.config.inflation_channel_diameter_mm / 2
-        boss, bore = fitting_boss(lay.config.fitting, lay, channel_r)
-        plug = plug + bd.Pos(0, 0, top + 3.0) * boss
-        plug = plug - (_cyl(channel_r, bottom - 1.0, top + 3.5) + bd.Pos(0, 0, top + 3.0) * bore)
-    else:
-        knob = bd.Pos(0, 0, top + 3.0) * bd.Box(min(24.0, 1.2 * ring.r_bore), 5.0, 6.0, align=_MIN)
-        plug = plug + knob
+        pocket, bore = recessed_fitting(lay.config.fitting, lay, channel_r)
+        base = top + CAP_THICKNESS_MM
+        plug = plug - (_cyl(channel_r, bottom - 1.0, base) + bd.Pos(0, 0, base) * (bore + pocket))
+    width, height, depth = PRY_NOTCH_MM
+    for x in (cap_r - depth / 2 + 0.5, -(cap_r - depth / 2 + 0.5)):
+        plug = plug - bd.Pos(x, 0, top - 0.5) * bd.Box(depth + 1.0, width, height + 0.5, align=_MIN)
     return face_plane(ring.geo.face, 0.0, lay.half, ring.uv) * plug
+
+
+def _teardrop(origin: bd.Vector, direction: bd.Vector, up: tuple[float, float, float], r: float, length: float,
+              roof_deg: float, reach: float = math.inf) -> bd.Part:
+    """A horizontal hole of radius ``r`` from ``origin`` along ``direction`` with a pointed roof pointing ``up``
+    (the print's +z), its sides ``roof_deg`` from vertical: prints without support. The point is cut flat at
+    ``reach`` from the axis (a truncated teardrop: the short flat is a bridge of about a millimetre) to keep a
+    wall above it."""
+    plane = bd.Plane(origin=origin, x_dir=up, z_dir=direction)
+    phi = math.radians(90.0 - roof_deg)  # tangent points, from the up direction
+    a, b = r * math.cos(phi), r * math.sin(phi)
+    apex = r / math.sin(math.radians(roof_deg))
+    if reach >= apex:
+        tip = [(apex, 0.0)]
+    else:
+        w = b * (apex - max(reach, r)) / (apex - a)
+        tip = [(max(reach, r), -w), (max(reach, r), w)]
+    sketch = bd.Circle(r) + bd.Polygon((0.0, -b), (a, -b), *tip, (a, b), (0.0, b), align=None)
+    return plane * bd.extrude(sketch, length)
 
 
 def _panel_sketch(lay: Layout, face) -> bd.Sketch:
@@ -138,8 +227,8 @@ def _panel_sketch(lay: Layout, face) -> bd.Sketch:
              for du, dv in ((1, 0), (-1, 0), (0, 1), (0, -1))}
     u_lo, u_hi, v_lo, v_hi = -sides[(-1, 0)], sides[(1, 0)], -sides[(0, -1)], sides[(0, 1)]
     inner = half + c - lay.config.rim_width_mm
-    sk = (bd.Pos((u_lo + u_hi) / 2, (v_lo + v_hi) / 2) * bd.Rectangle(u_hi - u_lo, v_hi - v_lo)
-          - bd.Rectangle(2 * inner, 2 * inner))
+    outline = bd.Pos((u_lo + u_hi) / 2, (v_lo + v_hi) / 2) * bd.Rectangle(u_hi - u_lo, v_hi - v_lo)
+    sk = outline - bd.Rectangle(2 * inner, 2 * inner)
     rings = [r for r in lay.rings if r.geo.face == face]
     arm = lay.config.arm_width_mm
     for r in rings:
@@ -160,6 +249,8 @@ def _panel_sketch(lay: Layout, face) -> bd.Sketch:
             cx = r.uv[0] + du * length / 2
             cy = r.uv[1] + dv * length / 2
             sk = sk + bd.Pos(cx, cy) * bd.Rectangle(length if du else arm, arm if du else length)
+    # collars of rings near the cube edge stay inside the outline (beyond it the neighbour's panel is)
+    sk = sk & outline
     for r in rings:
         sk = sk - bd.Pos(*r.uv) * bd.Circle(r.r_hole)
     return sk
@@ -170,7 +261,9 @@ def panel_part(lay: Layout, face) -> bd.Part:
     plane = face_plane(face, c, half)
     fastener = lay.fastener
     ins_r = fastener["insert_hole_mm"] / 2
-    ins_len = fastener["insert_length_mm"] + 0.5
+    from fixators.layout import INSERT_HOLE_EXTRA_MM
+
+    ins_len = fastener["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
     clear_r = fastener["clearance_hole_mm"] / 2
     local_cuts: list[bd.Part] = []
     world_cuts: list[bd.Part] = []
@@ -195,7 +288,8 @@ def panel_part(lay: Layout, face) -> bd.Part:
             p[hi_i] = hi.normal[hi_i] * (half + c)
             direction = bd.Vector(*[-x for x in hi.normal])
             start = bd.Vector(*p) - direction * 1.0
-            world_cuts.append(bd.Plane(origin=start, z_dir=direction) * bd.Cylinder(ins_r, ins_len + 1.0, align=_MIN))
+            world_cuts.append(_teardrop(start, direction, face.normal, ins_r, ins_len + 1.0, roof_angle(lay),
+                                        reach=s / 2 - lay.printer.min_wall_mm))
     part = bd.extrude(_panel_sketch(lay, face), s)
     if local_cuts:
         part = part - local_cuts

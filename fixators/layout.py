@@ -20,11 +20,31 @@ from dataclasses import dataclass, field
 
 from bricks import BrickSpec, Face, RingGeometry
 from fixators.errors import FixatorError
-from fixators.profiles import FixatorConfig, PrinterSettings, fastener_table, oring_table
+from fixators.gland import Gland, design_gland
+from fixators.profiles import FixatorConfig, PrinterSettings, fastener_table
 
 KNIFE_HEIGHT_MM = 0.6
 KNIFE_ANGLE_DEG = 30.0  # back-taper from the normal; edge (wedge) angle 90° − 30° = 60°
 SPIGOT_WALL_MM = 3.0
+LUER_BOSS_R_MM = 4.0
+"""Outer radius of the printed female Luer boss (ISO 80369-7 female lock: lugs span 7.8 mm, the boss core 8 mm)."""
+LUER_POCKET_R_MM = 6.0
+"""Radius of the pocket around a recessed female Luer boss: room for the male lock collar of common syringes and
+connectors (Ø 10–11 mm) to turn over the lugs."""
+LUER_RECESS_MM = 10.0
+"""Depth of the pocket around the recessed Luer boss (the boss height): the 7.5 mm taper of ISO 80369-7 plus the
+45° pocket roof that lets the part print with the boss tip on the bed, support-free."""
+BARB_RECESS_MM = 11.0
+"""Height of a recessed hose barb (two barbs and the hose's grip length)."""
+HOSE_POCKET_GAP_MM = 2.0
+"""Radial room between a hose barb's crest and its pocket wall: the hose wall (about 1 mm for silicone tube of
+3–4 mm bore) and 1 mm to push it on."""
+INSERT_HOLE_EXTRA_MM = 1.0
+"""An insert hole is this much deeper than the insert: room for the plastic the insert displaces when it is
+pressed in hot, so the insert seats flush."""
+OVERHANG_MARGIN_DEG = 10.0
+"""Roofs of recesses, groove flanks, seal-bore steps and teardrop holes are made this much steeper than the
+printer's ``max_overhang_deg`` (from vertical): a roof exactly at the limit is where slicers start to support."""
 PRIORITY = {"x": 0, "y": 1, "z": 2}  # panels of higher priority overlap the corner bars
 
 
@@ -56,6 +76,13 @@ class RingLayout:
     boss_angle: float | None = None
     r_boss: float = 0.0
     plug: str | None = None  # "sealing", "inflation", "sealing+inflation"
+    recess: float = 0.0
+    """Extra height of the flange of the inlet ring: the recessed fitting's pocket (0 for other rings)."""
+    gland: Gland | None = None
+    """The plug's O-ring gland (rings with a plug)."""
+    r_seal: float = 0.0
+    """Radius of the seal bore above the flange bottom (z ≥ c) where the plug's O-ring seals: the gland's bore,
+    ≥ ``r_bore`` (0 without a plug)."""
 
     @property
     def label(self) -> str:
@@ -63,7 +90,7 @@ class RingLayout:
 
     @property
     def height(self) -> float:
-        return self.c + self.s + self.f
+        return self.c + self.s + self.f + self.recess
 
     @property
     def r_mid(self) -> float:
@@ -82,7 +109,6 @@ class Layout:
     s: float
     pin_zone: float
     fastener: dict[str, float]
-    oring: dict
     ports: dict[str, str]
     joints: tuple[tuple[Face, Face, float], ...]  # (higher, lower, position along the shared edge)
     arms: dict[str, tuple[str, ...]] = field(default_factory=dict)
@@ -161,6 +187,47 @@ def port_ring_limits(printer: PrinterSettings, config: FixatorConfig) -> tuple[f
     return min_r_in, min_width
 
 
+def roof_angle_deg(max_overhang_deg: float) -> float:
+    """Angle from vertical of every designed overhang (pocket roofs, groove flank, teardrops, seal-bore step),
+    degrees: the printer's limit less :data:`OVERHANG_MARGIN_DEG`, at least 5°.
+
+        >>> roof_angle_deg(45.0), roof_angle_deg(30.0)
+        (35.0, 20.0)
+    """
+    return max(max_overhang_deg - OVERHANG_MARGIN_DEG, 5.0)
+
+
+def fitting_recess(config: FixatorConfig) -> float:
+    """Depth of the pocket of a recessed fitting (its height above the part it stands on), mm.
+
+        >>> fitting_recess(FixatorConfig())
+        10.0
+    """
+    return LUER_RECESS_MM if config.fitting == "luer-lock" else BARB_RECESS_MM
+
+
+def barb_radii(config: FixatorConfig, printer: PrinterSettings) -> tuple[float, float]:
+    """(stem, crest) radii of a hose barb, mm: the stem is the printed channel with its walls (at least the hose
+    bore), the crest 0.4 mm over it.
+
+        >>> barb_radii(FixatorConfig(fitting="hose-barb"), PrinterConfig().settings())   # doctest: +SKIP
+    """
+    channel = max(config.inlet_channel_diameter_mm, config.inflation_channel_diameter_mm)
+    stem = max(config.hose_inner_diameter_mm, channel + 2 * printer.min_wall_mm) / 2
+    return stem, stem + 0.4
+
+
+def fitting_pocket_radius(config: FixatorConfig, printer: PrinterSettings) -> float:
+    """Radius of the pocket around a recessed fitting, mm (the part is solid outside it).
+
+        >>> fitting_pocket_radius(FixatorConfig(), PrinterConfig().settings())
+        6.0
+    """
+    if config.fitting == "luer-lock":
+        return LUER_POCKET_R_MM
+    return barb_radii(config, printer)[1] + HOSE_POCKET_GAP_MM
+
+
 @dataclass(frozen=True)
 class _Dims:
     """The section dimensions every ring and panel of one fixator shares (mm)."""
@@ -175,6 +242,10 @@ class _Dims:
     insert_r: float  # heat-set insert hole radius
     head_r: float    # screw head radius
     boss_r: float    # fitting boss radius
+    tolerance: float  # printer tolerance of a printed radius
+    insert_outer: float  # heat-set insert outer diameter
+    min_boss: float      # least boss diameter around an insert (fasteners.csv)
+    max_overhang: float  # printer's largest overhang from vertical, degrees
 
 
 def _held_and_against(spec: BrickSpec, held_faces, against_cured) -> tuple[tuple[Face, ...], tuple[Face, ...]]:
@@ -200,17 +271,24 @@ def _dimensions(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
     wall = printer.min_wall_mm
     c = max(config.clearance_margin_mm + 0.5, KNIFE_HEIGHT_MM + wall, 2.0)
     s = config.panel_thickness_mm
-    if s < fastener["insert_hole_mm"] + 2 * wall:
+    need_s = max(fastener["insert_outer_mm"] + 2 * wall, fastener["min_boss_mm"],
+                 fastener["insert_length_mm"] + INSERT_HOLE_EXTRA_MM + wall)
+    if s < need_s - 1e-9:
         raise FixatorError(f"fixator.panel_thickness_mm: {s:g} mm cannot hold {config.fastener} inserts; must be ≥ "
-                           f"{fastener['insert_hole_mm'] + 2 * wall:g} mm (insert hole + 2 × min wall)")
+                           f"{need_s:g} mm (insert Ø{fastener['insert_outer_mm']:g} + 2 × min wall, the "
+                           f"{fastener['min_boss_mm']:g} mm boss, and the insert hole {fastener['insert_length_mm']:g} + "
+                           f"{INSERT_HOLE_EXTRA_MM:g} mm deep above a min wall)")
     if config.rim_width_mm < fastener["insert_length_mm"] + wall:
         raise FixatorError(f"fixator.rim_width_mm: {config.rim_width_mm:g} mm is shorter than a {config.fastener} insert; "
                            f"must be ≥ {fastener['insert_length_mm'] + wall:g} mm")
     d_in = config.inlet_channel_diameter_mm
-    boss_r = 4.0 if config.fitting == "luer-lock" else max(config.hose_inner_diameter_mm, d_in + 2 * wall) / 2 + 0.6
+    boss_r = fitting_pocket_radius(config, printer) + wall
+    del d_in
     return _Dims(half=spec.size / 2.0, c=c, s=s, f=config.flange_thickness_mm,
                  a=KNIFE_HEIGHT_MM * math.tan(math.radians(KNIFE_ANGLE_DEG)), wall=wall, clr=printer.clearance_mm,
-                 insert_r=fastener["insert_hole_mm"] / 2.0, head_r=fastener["head_diameter_mm"] / 2.0, boss_r=boss_r)
+                 insert_r=fastener["insert_hole_mm"] / 2.0, head_r=fastener["head_diameter_mm"] / 2.0, boss_r=boss_r,
+                 tolerance=printer.tolerance_mm, insert_outer=fastener["insert_outer_mm"],
+                 min_boss=fastener["min_boss_mm"], max_overhang=printer.max_overhang_deg)
 
 
 def _assign_ports(config: FixatorConfig, geos: list[RingGeometry], held_geos: list[RingGeometry],
@@ -240,22 +318,50 @@ def _assign_ports(config: FixatorConfig, geos: list[RingGeometry], held_geos: li
     d_in = config.inlet_channel_diameter_mm
     tube = (g_in.r_out - g_in.r_in) - 2 * dims.a
     if tube < d_in + 2 * dims.wall:
-        raise FixatorError(f"fixator.inlet_ring: ring {inlet} is {g_in.r_out - g_in.r_in:g} mm wide; the inlet channel "
-                           f"({d_in:g} mm) with {dims.wall:g} mm walls needs a ring ≥ "
-                           f"{d_in + 2 * dims.wall + 2 * dims.a:.2f} mm wide "
-                           f"(choose a wider ring or a smaller fixator.inlet_channel_diameter_mm)")
+        raise FixatorError(_inlet_message(inlet, g_in, d_in, dims, held_geos))
     return {"inlet": inlet, "illumination": illum, "inflation": infl}
+
+
+MIN_INLET_CHANNEL_MM = 0.8
+"""The narrowest inlet channel ``[fixator] inlet_channel_diameter_mm`` allows (polymer still flows, a printer still
+opens it)."""
+
+
+def _inlet_message(inlet: str, g_in: RingGeometry, d_in: float, dims: _Dims, held_geos: list[RingGeometry]) -> str:
+    """The error for an inlet ring too narrow for its channel, with only fixes that work: a smaller channel if one
+    fits, other held rings wide enough, a wider ring, a printer with thinner walls."""
+    width = g_in.r_out - g_in.r_in
+    need = d_in + 2 * dims.wall + 2 * dims.a
+    fixes = []
+    largest = width - 2 * dims.a - 2 * dims.wall
+    if largest >= MIN_INLET_CHANNEL_MM:
+        fixes.append(f"fixator.inlet_channel_diameter_mm ≤ {math.floor(largest * 100) / 100:g} mm")
+    wide = [g.label for g in held_geos if g.r_out - g.r_in - 2 * dims.a >= d_in + 2 * dims.wall]
+    if wide:
+        fixes.append(f"fixator.inlet_ring one of {', '.join(wide)}")
+    fixes.append(f"a ring ≥ {need:.2f} mm wide")
+    thin_min = (width - 2 * dims.a - MIN_INLET_CHANNEL_MM) / 2
+    if largest < MIN_INLET_CHANNEL_MM and thin_min >= 0.3:
+        fixes.append(f"fixator.inlet_channel_diameter_mm = {MIN_INLET_CHANNEL_MM:g} with printer.min_wall_mm ≤ "
+                     f"{math.floor(thin_min * 100) / 100:g} mm")
+    thinnest = (width - 2 * dims.a - d_in) / 2
+    if thinnest >= 0.3:
+        fixes.append(f"printer.min_wall_mm ≤ {math.floor(thinnest * 100) / 100:g} mm (e.g. profile sla, 0.6 mm)"
+                     if thinnest >= 0.6 else f"printer.min_wall_mm ≤ {math.floor(thinnest * 100) / 100:g} mm")
+    return (f"fixator.inlet_ring: ring {inlet} is {width:g} mm wide; the inlet channel ({d_in:g} mm) with "
+            f"{dims.wall:g} mm walls needs a ring ≥ {need:.2f} mm wide; fixes that work: " + "; or ".join(fixes))
 
 
 def _seat_radii(spec: BrickSpec, g: RingGeometry, index: int, dims: _Dims, held_geos: list[RingGeometry],
                 all_labels: list[str]) -> tuple[float, float, float, float, list]:
     """Spigot, panel-hole, screw-circle and collar radii of a ring's seat, checked against the cube edge and the
     other held rings of its face (returned too, with their centres)."""
-    half, c, wall, clr, insert_r = dims.half, dims.c, dims.wall, dims.clr, dims.insert_r
+    half, c, wall, clr = dims.half, dims.c, dims.wall, dims.clr
     r_spigot = g.r_out + SPIGOT_WALL_MM
     r_hole = r_spigot + clr
-    r_screw = r_hole + insert_r + max(wall, 1.5)
-    r_collar = r_screw + insert_r + max(wall, 2.0)
+    boss = max(dims.insert_outer / 2 + wall, dims.min_boss / 2)  # wall around the pressed-in insert, and the table's boss
+    r_screw = r_hole + boss
+    r_collar = r_screw + boss
     uv = spec.rings[index].center
     reach = max(abs(uv[0]), abs(uv[1])) + g.r_out
     limit = half + c - wall - SPIGOT_WALL_MM - clr
@@ -274,6 +380,23 @@ def _seat_radii(spec: BrickSpec, g: RingGeometry, index: int, dims: _Dims, held_
     return r_spigot, r_hole, r_screw, r_collar, same_face
 
 
+def _plug_gland(g: RingGeometry, index: int, dims: _Dims, config: FixatorConfig, r_spigot: float,
+                recess: float) -> tuple[Gland, float]:
+    """The O-ring gland of a plug in ring ``g`` and its seal-bore radius; raises :class:`FixatorError` if no AS568
+    size seals it or the plug body is too short for the groove."""
+    r_bore = g.r_in + dims.a
+    gland = design_gland(2 * r_bore, dims.tolerance, config.oring_cord_mm, 2 * (r_spigot - 2 * dims.wall),
+                         where=f"the bore of ring {g.label} (rings[{index}])")
+    body = dims.s + dims.f + recess
+    flank = gland.groove_depth_mm / math.tan(math.radians(roof_angle_deg(dims.max_overhang)))
+    need = gland.groove_width_mm + flank + 2 * dims.wall
+    if body < need - 1e-9:
+        raise FixatorError(f"fixator.flange_thickness_mm: the plug of ring {g.label} is {body:g} mm long (panel + "
+                           f"flange); its {gland.dash} gland needs ≥ {need:.2f} mm: flange_thickness_mm must be ≥ "
+                           f"{need - dims.s - recess:.2f} mm (or panel_thickness_mm larger)")
+    return gland, gland.bore_diameter_mm / 2
+
+
 def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorConfig, ports: dict[str, str],
                  held_geos: list[RingGeometry], all_labels: list[str],
                  placed: dict[Face, list[tuple[float, float]]]) -> RingLayout:
@@ -283,7 +406,7 @@ def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorC
     index = all_labels.index(g.label)
     uv = spec.rings[index].center
     r_spigot, r_hole, r_screw, r_collar, same_face = _seat_radii(spec, g, index, dims, held_geos, all_labels)
-    bound = half + c - insert_r - wall
+    bound = half + c - dims.insert_outer / 2 - wall
     tab_half = dims.head_r + 1.0
     keepouts = [(ouv, max(o.r_out + SPIGOT_WALL_MM + clr + tab_half + 0.3,
                           o.r_out + SPIGOT_WALL_MM + clr + insert_r + wall)) for o, ouv in same_face]
@@ -316,17 +439,51 @@ def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorC
         spots.append((uv[0] + r_boss * math.cos(theta), uv[1] + r_boss * math.sin(theta)))
     placed.setdefault(g.face, []).extend(spots)
     illum, infl = ports["illumination"], ports["inflation"]
+    plug = ("sealing+inflation" if g.label == illum == infl else "sealing" if g.label == illum
+            else "inflation" if g.label == infl else None)
+    recess = fitting_recess(config) if is_inlet else 0.0
+    gland, r_seal = (_plug_gland(g, index, dims, config, r_spigot, recess) if plug else (None, 0.0))
     return RingLayout(
         index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=dims.s,
         f=dims.f, r_bore=g.r_in + a, r_tube=g.r_out - a, r_spigot=r_spigot, r_hole=r_hole, r_screw=r_screw,
         r_collar=r_collar, screw_angles=best[1], tab_half_width=tab_half, inlet=is_inlet, boss_angle=boss_angle,
-        r_boss=r_boss, plug=("sealing+inflation" if g.label == illum == infl else "sealing" if g.label == illum
-                             else "inflation" if g.label == infl else None))
+        r_boss=r_boss, recess=recess, plug=plug, gland=gland, r_seal=r_seal)
 
 
-def _panels_and_joints(spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...]):
+JOINT_POSITIONS = (0.3, 0.25, 0.35, 0.2, 0.4, 0.15, 0.45)
+"""Where the two joint screws of a cube edge may sit, as a fraction of the cube side from the edge's middle (both
+signs), in order of preference: the first that keeps the joint's insert hole clear of the lower panel's ring
+screws is used."""
+
+
+def _joint_clear(lo: Face, hi: Face, t: float, keepouts: list[tuple[tuple[float, float], float]], dims: _Dims,
+                 hole_depth: float) -> float:
+    """Least in-plane clearance (mm) between the joint insert hole at ``t`` along the edge of ``lo`` and ``hi`` (with
+    its pressed-in insert and a min wall) and the lower panel's keep-outs (centre, radius): ring screw inserts and
+    seat holes. Negative: they collide."""
+    edge_axis = ({"x", "y", "z"} - {axis_name(hi), axis_name(lo)}).pop()
+    e = [0.0, 0.0, 0.0]
+    e["xyz".index(edge_axis)] = 1.0
+    n_hi = hi.normal
+
+    def uv(point):
+        return (sum(a * b for a, b in zip(point, lo.u_axis)), sum(a * b for a, b in zip(point, lo.v_axis)))
+
+    start = uv([t * e[i] + (dims.half + dims.c) * n_hi[i] for i in range(3)])
+    end = uv([t * e[i] + (dims.half + dims.c - hole_depth) * n_hi[i] for i in range(3)])
+    least = math.inf
+    for q, keep in keepouts:
+        dx, dy = end[0] - start[0], end[1] - start[1]
+        k = max(0.0, min(1.0, ((q[0] - start[0]) * dx + (q[1] - start[1]) * dy) / (dx * dx + dy * dy)))
+        least = min(least, math.dist(q, (start[0] + k * dx, start[1] + k * dy)) - keep)
+    return least - (dims.insert_outer / 2 + dims.wall)
+
+
+def _panels_and_joints(spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...],
+                       rings: tuple[RingLayout, ...], dims: _Dims, hole_depth: float):
     """Panels on every free face (held, or bare); none where a cured neighbour sits or a ring is not held. Two
-    screws join each pair of adjacent panels along their shared edge."""
+    screws join each pair of adjacent panels along their shared edge, placed (:data:`JOINT_POSITIONS`) clear of
+    the lower panel's ring screws."""
     panel_faces = tuple(face for face in Face
                         if face not in against and (face in held or not spec.rings_on(face)))
     joints = []
@@ -335,8 +492,15 @@ def _panels_and_joints(spec: BrickSpec, held: tuple[Face, ...], against: tuple[F
             if axis_name(fa) == axis_name(fb):
                 continue
             hi, lo = (fa, fb) if PRIORITY[axis_name(fa)] > PRIORITY[axis_name(fb)] else (fb, fa)
-            for t in (-0.3, 0.3):
-                joints.append((hi, lo, t * spec.size))
+            keepouts = []
+            for r in (r for r in rings if r.geo.face == lo):
+                keepouts.append((r.uv, r.r_hole))
+                keepouts += [((r.uv[0] + r.r_screw * math.cos(math.radians(a)), r.uv[1] + r.r_screw * math.sin(math.radians(a))),
+                              dims.insert_outer / 2) for a in r.screw_angles]
+            best = max(JOINT_POSITIONS, key=lambda f: (min(_joint_clear(lo, hi, s * f * spec.size, keepouts, dims, hole_depth)
+                                                           for s in (-1, 1)) >= 0, -JOINT_POSITIONS.index(f)))
+            for sign in (-1, 1):
+                joints.append((hi, lo, sign * best * spec.size))
     return panel_faces, tuple(joints)
 
 
@@ -360,7 +524,8 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
     ports = _assign_ports(config, geos, held_geos, dims)
     placed: dict[Face, list[tuple[float, float]]] = {}
     rings = tuple(_ring_layout(spec, g, dims, config, ports, held_geos, all_labels, placed) for g in held_geos)
-    panel_faces, joints = _panels_and_joints(spec, held, against)
+    panel_faces, joints = _panels_and_joints(spec, held, against, rings, dims,
+                                             fastener["insert_length_mm"] + INSERT_HOLE_EXTRA_MM)
     return Layout(spec=spec, printer=printer, config=config, rings=rings, panel_faces=panel_faces, held_faces=held,
-                  c=dims.c, s=dims.s, pin_zone=pin_zone, fastener=fastener, oring=oring_table()[config.oring_cord_mm],
+                  c=dims.c, s=dims.s, pin_zone=pin_zone, fastener=fastener,
                   ports=ports, joints=joints)

@@ -22,6 +22,22 @@ class FixatorPart:
     face: Any = None
     """The :class:`bricks.Face` the part sits on (a panel's face, a ring's face); it leaves along that face's
     outward normal after curing. None for reference bodies."""
+    print_to_frame: tuple[tuple[float, ...], ...] | None = None
+    """4×4 rigid motion (mm) from the part's print pose — the coordinates of its STL and 3MF: on the bed z = 0,
+    centred on x = y = 0, support-free, no pinning face down — to the fixator's frame (``solid`` and ``mesh``).
+    None for reference bodies."""
+    bed_face: str = ""
+    """Which face of the part lies on the print bed (for the shop and the drawings)."""
+
+    def print_mesh(self):
+        """``mesh`` moved into the print pose (a new trimesh).
+
+            >>> fixator.part("ring_px0").print_mesh().bounds[0][2]   # 0.0: on the bed
+        """
+        import numpy as np
+
+        to_print = np.linalg.inv(np.array(self.print_to_frame, float))
+        return self.mesh.copy().apply_transform(to_print)
 
 
 @dataclass(frozen=True)
@@ -75,6 +91,10 @@ class BomRow:
     material: str
     quantity: int
     notes: str = ""
+    print_time_h: float | None = None
+    """PrusaSlicer's print time estimate of a printed part (``[fixator] slice_parts``), hours."""
+    filament_g: float | None = None
+    """PrusaSlicer's filament estimate of a printed part (``[fixator] slice_parts``), grams."""
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ No CAD imports here (the project loader imports this module to validate a projec
     3.0
 
 Profile defaults live in ``fixators/data/printers.json``; fastener sizes in ``fixators/data/fasteners.csv``;
-O-ring gland dimensions per cord in ``fixators/data/orings.csv``.
+AS568 O-ring sizes in ``fixators/data/as568.csv``.
 """
 
 from __future__ import annotations
@@ -44,19 +44,6 @@ def fastener_table() -> dict[str, dict[str, float]]:
         return {row.pop("size"): {k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)}
 
 
-@cache
-def oring_table() -> dict[float, dict]:
-    """O-ring cords and their radial gland (groove depth, width, squeeze), keyed by cord diameter (mm)."""
-    with (DATA / "orings.csv").open(newline="") as handle:
-        rows = {}
-        for row in csv.DictReader(handle):
-            cord = float(row["cord_mm"])
-            rows[cord] = {"standard": row["standard"], "squeeze_fraction": float(row["squeeze_fraction"]),
-                          "groove_depth_mm": float(row["groove_depth_mm"]),
-                          "groove_width_mm": float(row["groove_width_mm"])}
-        return rows
-
-
 def _choices(values) -> str:
     return ", ".join(str(v) for v in values)
 
@@ -72,6 +59,8 @@ class PrinterSettings:
     max_overhang_deg: float
     material: str
     layer_height_mm: float
+    tolerance_mm: float = 0.1
+    """Dimensional tolerance of a printed radius, ± mm (the O-ring gland is designed over it)."""
 
 
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -98,6 +87,9 @@ class PrinterConfig(BaseModel):
         default=None, description="Material of the printed parts (bill of materials). fdm PETG, sla tough resin.")
     layer_height_mm: Annotated[float, Field(ge=0.01, le=1.0, allow_inf_nan=False)] | None = Field(
         default=None, description="Layer height, mm (0.01–1); enters the positional error budget. fdm 0.2, sla 0.05.")
+    tolerance_mm: Annotated[float, Field(ge=0.01, le=1.0, allow_inf_nan=False)] | None = Field(
+        default=None, description="Dimensional tolerance of a printed radius, ± mm (0.01–1); the O-ring glands are "
+                                  "designed to hold their squeeze over it. fdm 0.1, sla 0.05.")
 
     @field_validator("profile", mode="before")
     @classmethod
@@ -110,7 +102,8 @@ class PrinterConfig(BaseModel):
         """The profile's defaults with this table's overrides applied."""
         base = dict(printer_table()[self.profile])
         base.pop("description", None)
-        for name in ("clearance_mm", "min_wall_mm", "build_volume_mm", "max_overhang_deg", "material", "layer_height_mm"):
+        for name in ("clearance_mm", "min_wall_mm", "build_volume_mm", "max_overhang_deg", "material", "layer_height_mm",
+                     "tolerance_mm"):
             value = getattr(self, name)
             if value is not None:
                 base[name] = value
@@ -152,9 +145,10 @@ class FixatorConfig(BaseModel):
         default=1.5, description="Diameter of the polymer inlet channel in the ring, mm (0.8–4).")
     inflation_channel_diameter_mm: Annotated[float, Field(ge=0.8, le=6.0, allow_inf_nan=False)] = Field(
         default=2.0, description="Diameter of the inflation port channel, mm (0.8–6).")
-    oring_cord_mm: float = Field(
-        default=1.78, description="O-ring cord diameter of the sealing plug gland, mm: a standard cord from data/orings.csv "
-                                  "(1.0, 1.5, 1.78, 2.0, 2.62, 3.0, 3.53).")
+    oring_cord_mm: float | None = Field(
+        default=None, description="O-ring cord of the plug glands, mm: an AS568 cord from data/as568.csv (1.78, 2.62, "
+                                  "3.53). Default: the smallest cord that holds 15–25 % squeeze over printer.tolerance_mm "
+                                  "(fdm 3.53, sla 1.78).")
     fastener: Literal["M2", "M2.5", "M3", "M4"] = Field(
         default="M3", description="Screw size for ring and frame joints (heat-set inserts), from data/fasteners.csv.")
     panel_thickness_mm: Annotated[float, Field(ge=4.0, le=30.0, allow_inf_nan=False)] = Field(
@@ -167,15 +161,23 @@ class FixatorConfig(BaseModel):
         default=4.0, description="Thickness of the ring's screw flange resting on the panel (axial datum), mm (2–20).")
     tessellation_mm: Annotated[float, Field(ge=0.02, le=1.0, allow_inf_nan=False)] = Field(
         default=0.1, description="Chordal tolerance of the STL/3MF tessellation, mm (0.02–1).")
+    slice_parts: bool = Field(
+        default=False, description="Slice every printed part with PrusaSlicer's command line (prusa-slicer must be "
+                                   "installed): print time and filament per part into the BOM, a check that auto-support "
+                                   "adds < 3 % filament. 6–8 s per part.")
 
     @field_validator("oring_cord_mm")
     @classmethod
-    def _standard_cord(cls, value: float) -> float:
-        cords = sorted(oring_table())
+    def _standard_cord(cls, value: float | None) -> float | None:
+        from fixators.gland import as568_cords
+
+        if value is None:
+            return None
+        cords = as568_cords()
         for cord in cords:
             if abs(cord - value) < 1e-6:
                 return cord
-        raise ValueError(f"must be a standard O-ring cord, one of {_choices(cords)} mm (got {value!r})")
+        raise ValueError(f"must be a standard AS568 O-ring cord, one of {_choices(cords)} mm (got {value!r})")
 
     @field_validator("fastener", mode="before")
     @classmethod

@@ -46,7 +46,8 @@ def test_profiles_defaults_and_overrides():
     assert PrinterConfig().settings().min_wall_mm == 1.2
     sla = PrinterConfig(profile="sla", clearance_mm=0.15).settings()
     assert (sla.clearance_mm, sla.min_wall_mm) == (0.15, 0.6)
-    assert FixatorConfig().clearance_margin_mm == 3.0 and FixatorConfig().oring_cord_mm == 1.78
+    assert FixatorConfig().clearance_margin_mm == 3.0 and FixatorConfig().oring_cord_mm is None  # chosen per tolerance
+    assert (PrinterConfig().settings().tolerance_mm, PrinterConfig(profile="sla").settings().tolerance_mm) == (0.1, 0.05)
 
 
 def test_unknown_profile_names_field_and_choices():
@@ -54,7 +55,7 @@ def test_unknown_profile_names_field_and_choices():
         PrinterConfig(profile="laser")
     assert error.value.errors()[0]["loc"] == ("profile",)
     assert "fdm, sla" in str(error.value)
-    with pytest.raises(ValidationError, match="standard O-ring cord"):
+    with pytest.raises(ValidationError, match="standard AS568 O-ring cord, one of 1.78, 2.62, 3.53"):
         FixatorConfig(oring_cord_mm=1.7)
     with pytest.raises(ValidationError, match="clearance_margin_mm"):
         FixatorConfig(clearance_margin_mm=-1)
@@ -155,7 +156,8 @@ def test_bill_of_materials(reference):
     assert screws and all(row.part.startswith("M3x") for row in screws)
     inserts = [row for row in bom if "insert" in row.part]
     assert inserts[0].quantity == sum(row.quantity for row in screws)
-    assert any("1.78" in row.part for row in bom if row.kind == "o-ring")
+    orings = [row for row in bom if row.kind == "o-ring"]
+    assert orings and all(row.part.startswith("O-ring AS568-2") and "3.53" in row.part for row in orings)  # fdm: 3.53 cord
 
 
 # --- outputs ---------------------------------------------------------------------------------------------------

@@ -38,6 +38,9 @@ def test_example_fixators_pass_checks_on_standin(name):
 def test_stage_writes_one_fixator_per_variant_and_a_placement_per_step(tmp_path):
     import json
 
+    import numpy as np
+    import trimesh
+
     from assembly import SolutionCache
     from liquifab.planning import plan_project
     from liquifab.stages import Context, available_stages
@@ -57,6 +60,16 @@ def test_stage_writes_one_fixator_per_variant_and_a_placement_per_step(tmp_path)
         placement = json.loads((tmp_path / "steps" / f"{step.index:02d}-{step.brick}" / "placement.json").read_text())
         assert placement["ports"] == step.ports.to_dict() and placement["checks"]["ok"]
         assert {p["face"] for p in placement["parts"]}.isdisjoint(f.value for f in step.against_cured)
+        # each part's file (print pose) placed by its world_transform is the variant's part placed by the step's motion
+        fixator = context.fixators[placement["variant"]]
+        step_motion = np.array(placement["world_transform"])
+        for entry in placement["parts"]:
+            stl = trimesh.load(tmp_path / entry["file"])
+            placed = trimesh.transformations.transform_points(stl.vertices, np.array(entry["world_transform"]))
+            expected = trimesh.transformations.transform_points(fixator.part(entry["name"]).mesh.vertices, step_motion)
+            assert placed.min(axis=0) == pytest.approx(expected.min(axis=0), abs=1e-3), entry["name"]
+            assert placed.max(axis=0) == pytest.approx(expected.max(axis=0), abs=1e-3), entry["name"]
+            assert stl.bounds[0][2] == pytest.approx(0.0, abs=1e-3)  # the file is in its print pose
     assert all((tmp_path / f).is_file() for f in report.files)
     assert report.summary["problems"] == 0
 

@@ -53,7 +53,3 @@ def octoprint_python(install: bool = True, timeout_s: float = 900.0) -> Path:
                 raise RuntimeError(f"installing OctoPrint failed: {' '.join(step)}\n{proc.stdout}\n{proc.stderr}")
         stamp.touch()
     return python
-
-
-if __name__ == "__main__":  # `python -m firmware_cfg.peers`: install the peers (CI does this before the tests)
-    print(octoprint_python())

@@ -70,7 +70,7 @@ def _fixator_checks(out_dir: Path, files: tuple[str, ...]) -> list:
 def run(context: Context) -> StageReport:
     from liquifab.report.html import Check, Picture, report_html
     from liquifab.report.model import from_result
-    from liquifab.report.pictures import brick_pictures, fixator_parts_from_stl
+    from liquifab.report.pictures import brick_pictures
     from liquifab.solving import solution_summary
 
     project = context.project
@@ -112,14 +112,16 @@ def run(context: Context) -> StageReport:
     if fixator_report is not None and fixator_report.files:
         checks += _fixator_checks(out, fixator_report.files)
         first = distinct[0]
-        prefix = "" if not several else f"fixators/{next(iter(context.fixators), 'v0')}/"
-        stls = [out / f for f in fixator_report.files if f.endswith(".stl") and f.startswith(prefix)
-                and (several or "/" not in f) and Path(f).name != "solution.stl"]
-        if stls:
+        fixator, model = _fixator_and_body(context, first, models)
+        if fixator is not None:
+            import numpy as np
+
             from liquifab.report.render import fixator_picture
 
+            parts = [(p.name, np.asarray(p.mesh.vertices), np.asarray(p.mesh.faces), tuple(p.color))
+                     for p in fixator.printed_parts]  # the assembled pose (the STL files are in print pose)
             directory = out / "report" / first.name if several else out
-            path = fixator_picture(fixator_parts_from_stl(stls), models[first.name], directory / "fixator.png",
+            path = fixator_picture(parts, model, directory / "fixator.png",
                                    title=f"{first.name}: fixator with the liquid body (near panels left out)")
             files.append(str(path.relative_to(out)))
             pictures.append(Picture(f"{first.name}: fixator with the liquid body", path, files[-1]))
@@ -160,6 +162,22 @@ def run(context: Context) -> StageReport:
     summary = {"pictures": len(pictures), "checks passed": sum(1 for c in checks if c.verdict == "pass"),
                "checks failed": len(failed), "render time (s)": round(seconds, 2) if math.isfinite(seconds) else None}
     return StageReport(files=tuple(files), summary=summary)
+
+
+def _fixator_and_body(context: Context, first, models: dict):
+    """The fixator to draw and the liquid body in its frame: a lone brick's own, or the first variant of an assembly
+    with its canonical brick's body."""
+    from liquifab.report.model import from_result
+
+    if not context.fixators:
+        return None, None
+    name, fixator = next(iter(context.fixators.items()))
+    habitat = context.habitat
+    if habitat is None or not habitat.is_assembly:
+        return fixator, models[first.name]
+    variant = next(v for v in habitat.plan.variants if v.name == name)
+    spec = habitat.placement(habitat.plan.steps[variant.steps[0] - 1].brick).spec.canonical()[0]
+    return fixator, from_result(context.solution_cache.get(spec), name)
 
 
 def _body_layer(name: str, group: str, solution, rotation=None, offset=None, step: int = 0, span=None) -> dict:
