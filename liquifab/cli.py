@@ -84,11 +84,11 @@ def _check(file: Path, all_errors: bool) -> None:
             for line in str(message).splitlines():
                 fail(f"error: {file}: {line}")
         raise typer.Exit(EXIT_USER_ERROR)
-    from liquifab.planning import check_warnings
+    from liquifab.planning import check_warnings, fit_warnings
 
     console = Console()
     console.print(summary_table(project))
-    for warning in check_warnings(project):
+    for warning in check_warnings(project) + fit_warnings(project):
         console.print(f"[yellow]warning[/yellow]: {warning}", highlight=False)
     if habitat is not None and habitat.is_assembly:
         plan = habitat.plan

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from assembly import AssemblyConfig, AssemblyError, Placement, Plan
 from assembly.planner import PortRequirements, Ports
+from bricks import Face
 from liquifab.project import Project
 
 PORT_OVERRIDES = ("inlet_ring", "illumination_ring", "inflation_ring")
@@ -154,4 +155,44 @@ def check_warnings(project: Project) -> list[str]:
             refills = int(-(-volume // pump.capacity_mm3)) - 1
             warnings.append(f"{brick.name}: {volume / 1000:g} ml of polymer is more than the {pump.label} syringe holds "
                             f"({pump.capacity_mm3 / 1000:g} ml): the program refills it {refills} time(s)")
+    return warnings
+
+
+def fit_warnings(project: Project) -> list[str]:
+    """Panels that will not fit the printer's build volume, from the layouts alone (a panel prints flat: its two
+    in-plane extents on the bed, its thickness up); the fixator stage checks the real parts."""
+    from fixators import FixatorConfig, FixatorError, PrinterConfig
+    from fixators.checks import fits
+    from fixators.layout import plan_layout
+
+    try:
+        habitat = plan_project(project)
+    except AssemblyError:
+        return []
+    if any(p.spec.model != "shell" for p in habitat.placements):
+        return []
+    printer = (project.printer or PrinterConfig()).settings()
+    config = project.fixator or FixatorConfig()
+    warnings = []
+    for variant in habitat.plan.variants:
+        spec = habitat.placement(habitat.plan.steps[variant.steps[0] - 1].brick).spec
+        spec = spec.canonical()[0] if habitat.is_assembly else spec
+        ports = variant.ports
+        try:
+            layout = plan_layout(spec, printer, config.model_copy(update={
+                "inlet_ring": ports.inlet, "illumination_ring": ports.illumination, "inflation_ring": ports.inflation}),
+                variant.held_faces, variant.against_cured)
+        except FixatorError:
+            continue  # reported as a problem by check_project
+        for face in layout.panel_faces:
+            sides = {}
+            for name, direction in (("u", face.u_axis), ("v", face.v_axis)):
+                plus = Face.from_normal(direction)
+                sides[name] = layout.side_extent(face, plus) + layout.side_extent(face, plus.opposite)
+            size = (sides["u"], sides["v"], layout.s)
+            ok, why = fits(size, printer.build_volume_mm, upright=True)
+            if not ok:
+                where = f"fixator variant {variant.name}: " if habitat.is_assembly else ""
+                warnings.append(f"{where}panel {face.value} ({size[0]:.0f} × {size[1]:.0f} × {size[2]:g} mm, printed "
+                                f"flat) will not fit the printer: {why}; choose a printer profile with a larger bed")
     return warnings

@@ -81,3 +81,17 @@ def test_check_warns_about_syringe_refills(tmp_path):
     assert run.returncode == 0, run.stderr
     planned = plan_program(RigConfig(), [BrickProcessInput("b", 200000.0, 1000.0, 5.0, 40.0, ("+x#0",))]).steps[0]
     assert f"refills it {planned.polymer.refills} time(s)" in " ".join(run.stdout.split())
+
+
+def test_check_warns_about_panels_larger_than_the_bed(tmp_path):
+    """A 200 mm brick's panels (223 mm with their flanges) do not fit the default 250 × 210 bed: `check` says so
+    before anything is built; the 80 mm reference brick gets no such warning."""
+    text = '[brick]\nsize = 200.0\nvolume = 600000.0\n' + RING.replace("bricks.rings", "brick.rings").format(
+        faces='"all"', r_in=50.0).replace("r_out = 25.0", "r_out = 62.0")
+    run, _ = check(tmp_path, text)
+    out = " ".join(run.stdout.split())
+    assert run.returncode == 0 and "panel +z (223 × 223 × 8 mm, printed flat) will not fit the printer" in out, out
+    reference = '[brick]\nsize = 80.0\nvolume = 60000.0\n' + RING.replace("bricks.rings", "brick.rings").format(
+        faces='"all"', r_in=20.0)
+    run, _ = check(tmp_path, reference)
+    assert run.returncode == 0 and "will not fit" not in run.stdout
