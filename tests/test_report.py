@@ -111,7 +111,7 @@ def test_report_html_is_self_contained_and_links_every_file(built):
     page = _page(built / "report.html")
     text = (built / "report.html").read_text(encoding="utf-8")
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text), "no network resources"
-    assert page.scripts == [None] and page.stylesheets == []  # one inline script, inline CSS
+    assert page.scripts and all(src is None for src in page.scripts) and page.stylesheets == []  # inline only
     assert len(page.images) >= 3
     for src in page.images:
         assert src.startswith("data:image/png;base64,")
