@@ -6,7 +6,7 @@ from pathlib import Path
 
 from liquifab.report.model import LiquidModel
 
-__all__ = ["FIXATOR_COLORS", "brick_pictures", "fixator_parts_from_stl"]
+__all__ = ["FIXATOR_COLORS", "brick_pictures"]
 
 FIXATOR_COLORS = {"ring": (0.25, 0.45, 0.85), "panel": (0.80, 0.80, 0.84), "plug": (0.20, 0.65, 0.35),
                   "fitting": (0.55, 0.35, 0.75)}
@@ -31,17 +31,3 @@ def brick_pictures(model: LiquidModel, directory: Path) -> list[tuple[str, Path]
                                                 title=f"{model.name}: solver convergence")))
     written.append((f"{model.name}: liquid body (glTF)", glb.write_glb(model, directory / "liquid.glb")))
     return written
-
-
-def fixator_parts_from_stl(paths: list[Path]):
-    """``(name, vertices, faces, rgb)`` of fixator parts read from their STL files (the fixator stage's output)."""
-    import numpy as np
-    import trimesh
-
-    parts = []
-    for path in sorted(paths):
-        mesh = trimesh.load(path, force="mesh")
-        name = path.stem
-        rgb = next((c for key, c in FIXATOR_COLORS.items() if key in name), (0.6, 0.6, 0.65))
-        parts.append((name, np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64), rgb))
-    return parts
