@@ -30,6 +30,7 @@ import heapq
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from assembly.compat import OFFSETS, Lattice, check_compatibility, fmt_pos, who
 from assembly.config import PortPreferences
@@ -37,6 +38,9 @@ from assembly.errors import AssemblyError
 from bricks.faces import Face
 from bricks.rotations import IDENTITY, ROTATIONS, CubeRotation
 from bricks.spec import BrickSpec
+
+if TYPE_CHECKING:
+    from fixators.profiles import FixatorConfig
 
 Position = tuple[int, int, int]
 
@@ -74,6 +78,17 @@ class Ports:
     def relabelled(self, labels: dict[str, str]) -> Ports:
         """The same rings under another frame's labels (``BrickSpec.ring_labels_rotated``)."""
         return Ports(labels[self.inlet], labels[self.inflation], labels[self.illumination])
+
+    def apply_to(self, config: FixatorConfig | None = None) -> FixatorConfig:
+        """The fixator settings with these port rings: the one place a plan's ports become fixator settings.
+
+            >>> Ports("+z#1", "+z#1", "-x#1").apply_to(FixatorConfig()).illumination_ring
+            '-x#1'
+        """
+        from fixators.profiles import FixatorConfig
+
+        return (config or FixatorConfig()).model_copy(update={
+            "inlet_ring": self.inlet, "illumination_ring": self.illumination, "inflation_ring": self.inflation})
 
     @property
     def faces(self) -> tuple[Face, ...]:

@@ -104,8 +104,7 @@ def checked_block_table(ref) -> Table:
     start = time.perf_counter()
     parts = {}
     for variant in plan.variants:
-        config = fixators.FixatorConfig(inlet_ring=variant.ports.inlet, illumination_ring=variant.ports.illumination,
-                                        inflation_ring=variant.ports.inflation)
+        config = variant.ports.apply_to(fixators.FixatorConfig())
         fixator = fixators.build_fixator(spec, solution, None, config, held_faces=variant.held_faces,
                                          against_cured=variant.against_cured)
         parts[variant.index] = [PartShape(p.name, np.asarray(p.mesh.vertices), np.asarray(p.mesh.faces), p.face)

@@ -211,9 +211,11 @@ def run_sheet(program: ProcessProgram) -> str:
     return "\n".join(out)
 
 
-def write_outputs(directory: Path, rig: RigConfig, steps: Sequence[BrickProcessInput]) -> list[Path]:
-    """Write rig.gcode, firmware.gcode, klipper.cfg and rig.md into ``directory``; RigError on bad input."""
-    program = plan_program(rig, steps)
+def write_outputs(directory: Path, rig: RigConfig, steps: Sequence[BrickProcessInput],
+                  program: ProcessProgram | None = None) -> list[Path]:
+    """Write rig.gcode, firmware.gcode, klipper.cfg and rig.md into ``directory``; RigError on bad input.
+    ``program`` is ``plan_program(rig, steps)`` when the caller has planned it already (planned here if not)."""
+    program = program if program is not None else plan_program(rig, steps)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     texts = {

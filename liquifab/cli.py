@@ -12,7 +12,6 @@ Exit codes: 0 success; 1 user error (one line ``error: ...`` on stderr, no trace
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -88,7 +87,7 @@ def _check(file: Path, all_errors: bool) -> None:
 
     console = Console()
     console.print(summary_table(project))
-    for warning in check_warnings(project) + fit_warnings(project):
+    for warning in check_warnings(project) + fit_warnings(project, habitat):
         console.print(f"[yellow]warning[/yellow]: {warning}", highlight=False)
     if habitat is not None and habitat.is_assembly:
         plan = habitat.plan
@@ -224,21 +223,19 @@ def make_app() -> typer.Typer:
         if code:
             raise typer.Exit(code)
 
-    rig_app = None
-    if importlib.util.find_spec("liquifab.rig_cli") is not None:
-        rig_app = getattr(importlib.import_module("liquifab.rig_cli"), "app", None)
+    from liquifab.report.cli import register_report_commands
+
+    rig_app = importlib.import_module("liquifab.rig_cli").app  # by name: the tests swap in a fake rig app
     for name in registry.STAGE_ORDER:
         help_text = registry.STAGE_HELP.get(name, f"Run the {name} stage.") + " Runs the stages it requires too."
-        if name == "rig" and rig_app is not None:
+        if name == "rig":
             taken = {c.name or (c.callback.__name__ if c.callback else "") for c in rig_app.registered_commands}
             if "program" not in taken:
                 rig_app.command("program", help=help_text)(_stage_command(name))
             continue
         app.command(name, help=help_text)(_stage_command(name))
-    if rig_app is not None:
-        app.add_typer(rig_app, name="rig", help="Rig tools: send a program to a rig, simulate a rig, write programs.")
-    if importlib.util.find_spec("liquifab.report.cli") is not None:  # sweep, compare (pictures and reports)
-        importlib.import_module("liquifab.report.cli").register_report_commands(app)
+    app.add_typer(rig_app, name="rig", help="Rig tools: send a program to a rig, simulate a rig, write programs.")
+    register_report_commands(app)  # sweep, compare
     return app
 
 

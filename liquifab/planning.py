@@ -11,11 +11,15 @@ project has a one-step plan (every ring face held), so both paths run the same c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from assembly import AssemblyConfig, AssemblyError, Placement, Plan
-from assembly.planner import PortRequirements, Ports
-from bricks import Face
+from assembly.planner import FixatorVariant, PortRequirements, Ports
+from bricks import BrickSpec, Face
 from liquifab.project import Project
+
+if TYPE_CHECKING:
+    from fixators import FixatorConfig
 
 PORT_OVERRIDES = ("inlet_ring", "illumination_ring", "inflation_ring")
 """``[fixator]`` keys that name port rings: honoured for a single brick; an assembly's plan chooses per step."""
@@ -103,39 +107,73 @@ def _own_frame(plan: Plan, overrides: dict[str, str]) -> Plan:
     return dataclasses.replace(plan, steps=(step,), variants=(variant,))
 
 
+@dataclass(frozen=True)
+class VariantBuild:
+    """What the fixator of one plan variant is built from: the brick in the variant's frame (a lone brick's own
+    frame), the ``[fixator]`` settings with the variant's port rings, and the label errors start with."""
+
+    variant: FixatorVariant
+    spec: BrickSpec
+    config: FixatorConfig
+    label: str
+
+
+def variant_builds(project: Project, habitat: Habitat) -> tuple[VariantBuild, ...]:
+    """One :class:`VariantBuild` per fixator variant of the plan, in plan order: the one place a variant becomes
+    fixator inputs (``check``, the fit warnings and the fixator stage all read it).
+
+        >>> [b.variant.name for b in variant_builds(project, plan_project(project))]
+        ['v1', 'v2']
+    """
+    from fixators import FixatorConfig
+
+    base = project.fixator or FixatorConfig()
+    plan = habitat.plan
+    builds = []
+    for variant in plan.variants:
+        spec = habitat.placement(plan.steps[variant.steps[0] - 1].brick).spec
+        label = ""
+        if habitat.is_assembly:
+            spec = spec.canonical()[0]
+            label = f"fixator variant {variant.name} (steps {', '.join(map(str, variant.steps[:8]))}): "
+        assert variant.ports is not None
+        builds.append(VariantBuild(variant=variant, spec=spec, config=variant.ports.apply_to(base), label=label))
+    return tuple(builds)
+
+
+def _layouts(project: Project, habitat: Habitat):
+    """``(build, layout or the FixatorError)`` per variant, for the checks that need no solve."""
+    from fixators import FixatorError, PrinterConfig
+    from fixators.layout import plan_layout
+
+    printer = (project.printer or PrinterConfig()).settings()
+    for build in variant_builds(project, habitat):
+        variant = build.variant
+        try:
+            yield build, plan_layout(build.spec, printer, build.config, variant.held_faces, variant.against_cured)
+        except FixatorError as error:
+            yield build, error
+
+
+def _has_hardware(habitat: Habitat) -> bool:
+    return all(p.spec.model == "shell" for p in habitat.placements)
+
+
 def check_project(project: Project, layouts: bool = True) -> tuple[Habitat | None, list[str]]:
     """Everything that can be known without a solve, in seconds: the plan (shared rings, sizes, connectivity,
     order, enclosed held faces, port rings) and every fixator variant's layout (rings too close to an edge for
     the screws, ports that do not fit). Returns the habitat (None if it cannot be planned) and one line per
     problem."""
-    from fixators import FixatorConfig, FixatorError, PrinterConfig
-    from fixators.layout import plan_layout
+    from fixators import FixatorError
 
     try:
         habitat = plan_project(project)
     except AssemblyError as error:
         return None, [f"assembly: {p}" for p in error.problems]
-    if not layouts or any(p.spec.model != "shell" for p in habitat.placements):
+    if not layouts or not _has_hardware(habitat):
         return habitat, []
-    printer = (project.printer or PrinterConfig()).settings()
-    config = project.fixator or FixatorConfig()
-    problems = []
-    plan = habitat.plan
-    for variant in plan.variants:
-        first = plan.steps[variant.steps[0] - 1]
-        spec = habitat.placement(first.brick).spec
-        if habitat.is_assembly:
-            spec = spec.canonical()[0]
-        ports = variant.ports
-        variant_config = config.model_copy(update={"inlet_ring": ports.inlet, "illumination_ring": ports.illumination,
-                                                   "inflation_ring": ports.inflation})
-        try:
-            plan_layout(spec, printer, variant_config, variant.held_faces, variant.against_cured)
-        except FixatorError as error:
-            where = f"fixator variant {variant.name} (steps {', '.join(map(str, variant.steps[:8]))}): " \
-                if habitat.is_assembly else ""
-            problems.append(f"{where}{error}")
-    return habitat, problems
+    return habitat, [f"{build.label}{layout}" for build, layout in _layouts(project, habitat)
+                     if isinstance(layout, FixatorError)]
 
 
 def check_warnings(project: Project) -> list[str]:
@@ -158,31 +196,24 @@ def check_warnings(project: Project) -> list[str]:
     return warnings
 
 
-def fit_warnings(project: Project) -> list[str]:
+def fit_warnings(project: Project, habitat: Habitat | None = None) -> list[str]:
     """Panels that will not fit the printer's build volume, from the layouts alone (a panel prints flat: its two
-    in-plane extents on the bed, its thickness up); the fixator stage checks the real parts."""
-    from fixators import FixatorConfig, FixatorError, PrinterConfig
+    in-plane extents on the bed, its thickness up); the fixator stage checks the real parts. ``habitat`` is the
+    plan :func:`check_project` returned (planned again if not given)."""
+    from fixators import FixatorError, PrinterConfig
     from fixators.checks import fits
-    from fixators.layout import plan_layout
 
-    try:
-        habitat = plan_project(project)
-    except AssemblyError:
-        return []
-    if any(p.spec.model != "shell" for p in habitat.placements):
+    if habitat is None:
+        try:
+            habitat = plan_project(project)
+        except AssemblyError:
+            return []
+    if not _has_hardware(habitat):
         return []
     printer = (project.printer or PrinterConfig()).settings()
-    config = project.fixator or FixatorConfig()
     warnings = []
-    for variant in habitat.plan.variants:
-        spec = habitat.placement(habitat.plan.steps[variant.steps[0] - 1].brick).spec
-        spec = spec.canonical()[0] if habitat.is_assembly else spec
-        ports = variant.ports
-        try:
-            layout = plan_layout(spec, printer, config.model_copy(update={
-                "inlet_ring": ports.inlet, "illumination_ring": ports.illumination, "inflation_ring": ports.inflation}),
-                variant.held_faces, variant.against_cured)
-        except FixatorError:
+    for build, layout in _layouts(project, habitat):
+        if isinstance(layout, FixatorError):
             continue  # reported as a problem by check_project
         for face in layout.panel_faces:
             sides = {}
@@ -192,7 +223,7 @@ def fit_warnings(project: Project) -> list[str]:
             size = (sides["u"], sides["v"], layout.s)
             ok, why = fits(size, printer.build_volume_mm, upright=True)
             if not ok:
-                where = f"fixator variant {variant.name}: " if habitat.is_assembly else ""
+                where = f"fixator variant {build.variant.name}: " if habitat.is_assembly else ""
                 warnings.append(f"{where}panel {face.value} ({size[0]:.0f} × {size[1]:.0f} × {size[2]:g} mm, printed "
                                 f"flat) will not fit the printer: {why}; choose a printer profile with a larger bed")
     return warnings

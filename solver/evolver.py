@@ -66,6 +66,7 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.gravity import energy as body_energy
 from solver.problem import MeshError, Problem
 from solver.result import CLOSURE, INNER, OUTER, WETTED
 from solver.richardson import DIVISOR, extrapolate_pair, pair_error
@@ -219,6 +220,9 @@ def _datafile_text(problem: Problem) -> str:
     w(f"// {len(V)} vertices, {len(F)} facets, {len(problem.circles)} circles, {len(problem.planes)} planes, "
       f"volume {problem.volume!r}\n")
     w("define facet attribute flabel integer\n")
+    density = _gravity_density(problem)  # body force (solver.gravity): Evolver's gravity acts along -z
+    if density is not None:
+        w("gravity_constant 1\n")
     for ci, c in enumerate(problem.circles):
         w(f"boundary {ci + 1} parameters 1  // circle {ci}: centre + r (cos p1 e1 + sin p1 e2)\n")
         for axis in range(3):
@@ -281,8 +285,21 @@ def _datafile_text(problem: Problem) -> str:
             w(f" {f + 1}")
             if (f + 1) % BODY_FACETS_PER_LINE == 0 and f + 1 < len(F):
                 w(" \\\n ")
-        w(f" volume {_num(problem.volume)}\n")
+        w(f" volume {_num(problem.volume)}" + (f" density {_num(density)}" if density is not None else "") + "\n")
     return out.getvalue()
+
+
+def _gravity_density(problem: Problem) -> float | None:
+    """The body ``density`` that, with ``gravity_constant 1``, gives Evolver the energy ``k ∫ h dV`` of
+    ``problem.gravity`` (None without gravity). Evolver's gravity acts along -z only: ``direction`` must be ±z."""
+    g = problem.gravity
+    if g is None or g.k == 0:
+        return None
+    if problem.volume is None:
+        raise MeshError("gravity: Surface Evolver needs a body (a volume) to carry the density")
+    if abs(abs(g.direction[2]) - 1.0) > 1e-12:
+        raise MeshError(f"gravity.direction: Surface Evolver's gravity acts along ±z only, got {g.direction}")
+    return g.k if g.direction[2] < 0 else -g.k
 
 
 def write_datafile(problem: Problem, path_or_stream) -> None:
@@ -595,7 +612,8 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
     area, volume = _measures(vertices, F, face_labels, problem.volume is not None)
     reasons = _failures(levels, final, area=area, volume=volume, target_volume=problem.volume,
                         energy_tolerance=energy_tolerance, pressure_tolerance=pressure_tolerance,
-                        area_tolerance=area_tolerance, relaxed=iterations_per_level > 0 or use_hessian)
+                        area_tolerance=area_tolerance, relaxed=iterations_per_level > 0 or use_hessian,
+                        body_energy=body_energy(vertices, F, problem.gravity))  # Evolver's energy includes gravity
     extrap = extrapolate_pair(levels[-2]["area"], levels[-1]["area"]) if len(levels) >= 2 else None
     converged = not reasons
     return EvolverResult(area=area, volume=volume, pressure=final["pressure"] if problem.volume is not None else None,
@@ -659,7 +677,7 @@ def _measures(V: np.ndarray, F: np.ndarray, face_labels: np.ndarray, has_volume:
 
 def _failures(levels: list[dict], final: dict, *, area: float, volume: float | None, target_volume: float | None,
               energy_tolerance: float, pressure_tolerance: float | None, area_tolerance: float | None,
-              relaxed: bool) -> list[str]:
+              relaxed: bool, body_energy: float = 0.0) -> list[str]:
     """Why a run is not converged (empty when it is): a level above the energy (or pressure) tolerance, the
     area estimate above ``area_tolerance``, a read-back mesh whose area or volume disagrees with Evolver's."""
     reasons = []
@@ -679,7 +697,7 @@ def _failures(levels: list[dict], final: dict, *, area: float, volume: float | N
                            f"{area_tolerance:g} after {len(levels) - 1} refinements")
     elif area_tolerance is not None:
         reasons.append("area_tolerance needs at least one refinement to estimate the error")
-    if abs(area - final["energy"]) > READBACK_RTOL * max(1.0, abs(area)):
+    if abs(area + body_energy - final["energy"]) > READBACK_RTOL * max(1.0, abs(area)):
         reasons.append(f"read-back free area {area!r} differs from Evolver energy {final['energy']!r}")
     if target_volume is not None and abs(volume - target_volume) > VOLUME_RTOL * abs(target_volume) and relaxed:
         reasons.append(f"volume {volume!r} misses target {target_volume!r}")

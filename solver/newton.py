@@ -22,6 +22,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from solver import geometry as geo
+from solver import gravity as body
 from solver.problem import Problem
 from solver.remesh import equiangulate
 
@@ -310,6 +311,9 @@ def _forces(state: _LevelState, w: np.ndarray, Bt: sp.csr_matrix, movable: np.nd
     V, F = state.V, state.F
     A = geo.area(V, F, w)
     gA_q = Bt @ geo.area_gradient(V, F, w).ravel()
+    if state.problem.gravity is not None:  # body force (solver.gravity): the energy is area + k ∫ h dV
+        A += body.energy(V, F, state.problem.gravity)
+        gA_q = gA_q + Bt @ body.energy_gradient(V, F, state.problem.gravity).ravel()
     gV_q = Bt @ geo.volume_gradient(V, F).ravel()
     if constrained:
         state.lam = float(gV_q @ gA_q / (gV_q @ gV_q)) if gV_q @ gV_q > 0 else 0.0
@@ -325,7 +329,10 @@ def _stiffness(state: _LevelState, w: np.ndarray, movable: np.ndarray, direction
     F = state.F
     if state.pattern is None or state.pattern_faces is not F or not np.array_equal(state.pattern_movable, movable):
         state.pattern, state.pattern_faces, state.pattern_movable = geo.PairPattern(F, movable, len(state.V)), F, movable
-    return state.pattern.matrix(geo.directional_hessian(state.V, F, directions, w, state.lam if constrained else 0.0)).tocsc()
+    blocks = geo.directional_hessian(state.V, F, directions, w, state.lam if constrained else 0.0)
+    if state.problem.gravity is not None:  # body force (solver.gravity)
+        blocks = blocks + body.directional_hessian(state.V, F, directions, state.problem.gravity)
+    return state.pattern.matrix(blocks).tocsc()
 
 
 def _newton_step(lu, forces: _Forces, volume_error: float, constrained: bool) -> np.ndarray:
@@ -362,7 +369,7 @@ def _damped_step(state: _LevelState, w: np.ndarray, K: sp.csc_matrix, forces: _F
         if constrained:
             gradient = geo.volume_gradient(trial, F)
             trial = _restore_volume(trial, F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
-        trial_area = geo.area(trial, F, w)
+        trial_area = geo.area(trial, F, w) + body.energy(trial, F, state.problem.gravity)  # energy, with gravity
         trial_angle = geo.triangle_quality(trial, state.free_faces)[0] if len(state.free_faces) else NO_FACES_ANGLE_DEG
         # a step may not crush triangles: it keeps at least half of the smallest angle (a trust region)
         shape_ok = trial_angle >= TRUST_ANGLE_FRACTION * min(state.angle_before, TRUST_ANGLE_CAP_DEG)
@@ -492,7 +499,9 @@ def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None
     directions = np.zeros_like(V)
     directions[movable] = normals
     lam = multiplier if problem.volume is not None else 0.0
-    K = geo.PairPattern(F, movable, len(V)).matrix(geo.directional_hessian(V, F, directions, problem.tension, lam)).toarray()
+    blocks = geo.directional_hessian(V, F, directions, problem.tension, lam)
+    blocks = blocks + body.directional_hessian(V, F, directions, problem.gravity)  # zeros without gravity
+    K = geo.PairPattern(F, movable, len(V)).matrix(blocks).toarray()
     mass = np.maximum(geo.vertex_areas(V, F)[movable], 1e-300)
     scaled = K / np.sqrt(np.outer(mass, mass))
     if problem.volume is not None:

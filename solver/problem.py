@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from solver.gravity import Gravity
 from solver.result import CLOSURE, INNER, OUTER, WETTED
 
 
@@ -101,6 +102,8 @@ class Problem:
     planes: tuple[Plane, ...] = ()
     volume: float | None = None
     name: str = "problem"
+    gravity: Gravity | None = None
+    """A body force on the liquid (:mod:`solver.gravity`): the energy is then area + ``k ∫ h dV``."""
 
     @property
     def tension(self) -> np.ndarray:
@@ -114,7 +117,8 @@ class Problem:
         """The same problem with every length multiplied by ``factor``."""
         return replace(self, vertices=self.vertices * factor, circles=tuple(c.scaled(factor) for c in self.circles),
                        planes=tuple(p.scaled(factor) for p in self.planes),
-                       volume=None if self.volume is None else self.volume * factor ** 3)
+                       volume=None if self.volume is None else self.volume * factor ** 3,
+                       gravity=None if self.gravity is None else self.gravity.scaled(factor))
 
     def check(self) -> None:
         """Raise :class:`MeshError` unless the problem is a valid mesh (see :func:`check_mesh`)."""

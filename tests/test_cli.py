@@ -344,13 +344,3 @@ def test_rig_tools_are_mounted_and_the_rig_stage_joins_them(fake_stages, project
     assert result.exit_code == 0, result.output
     assert "rig.txt" in snapshot(tmp_path / "out")
     assert invoke("rig", "--help", app=app).exit_code == 0
-
-
-def test_without_rig_tools_the_rig_stage_is_a_plain_command(fake_stages, project_file, tmp_path, monkeypatch):
-    import importlib.util
-
-    real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "liquifab.rig_cli" else real(name, *a))
-    app = fake_stages(write_stage("rig"))
-    result = invoke("rig", project_file, "-o", tmp_path / "out", app=app)
-    assert result.exit_code == 0, result.output

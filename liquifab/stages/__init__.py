@@ -98,6 +98,9 @@ class Stage:
     run: Callable[[Context], StageReport]
     runs_after_failure: bool = False
     """Run even when a requirement produced a FAILED result (the report: pictures of what did not converge)."""
+    shell_only: str = ""
+    """Set for a stage with nothing to do for the sheet model (zero thickness: no hardware, no process); the text
+    says why, and the registry skips the stage (ok) with it when the plan has a sheet-model brick."""
 
 
 def available_stages() -> dict[str, Stage]:
@@ -167,6 +170,8 @@ def run_stages(context: Context, names: Iterable[str], stages: dict[str, Stage])
             why = "; ".join(x for x in (f"{', '.join(broken)} failed" if broken else "",
                                         f"{', '.join(idle)} did not run" if idle else "") if x)
             report = StageReport(ok=False, skipped=True, message=f"not run: {why}")
+        elif stage.shell_only and _has_sheet_bricks(context):
+            report = StageReport(summary={"skipped": "sheet model"}, skipped=True, message=f"skipped: {stage.shell_only}")
         else:
             report = stage.run(context)
             if not isinstance(report, StageReport):
@@ -177,3 +182,9 @@ def run_stages(context: Context, names: Iterable[str], stages: dict[str, Stage])
         context.reports[name] = report
         done.append((name, report))
     return done
+
+
+def _has_sheet_bricks(context: Context) -> bool:
+    habitat = context.habitat
+    bricks = habitat.placements if habitat is not None else context.project.bricks
+    return any(b.spec.model != "shell" for b in bricks)

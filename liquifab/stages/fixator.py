@@ -23,21 +23,17 @@ import numpy as np
 from liquifab.stages import STAGE_HELP, Context, Stage, StageError, StageReport
 
 
-def _variant_config(config, ports):
-    return config.model_copy(update={"inlet_ring": ports.inlet, "illumination_ring": ports.illumination,
-                                     "inflation_ring": ports.inflation})
-
-
-def _build(context: Context, label: str, spec, solution, held, against, ports):
+def _build(context: Context, build, solution):
     import fixators
-    from fixators import FixatorConfig, FixatorError, PrinterConfig
+    from fixators import FixatorError, PrinterConfig
 
     printer = context.project.printer or PrinterConfig()
-    config = _variant_config(context.project.fixator or FixatorConfig(), ports)
+    variant = build.variant
     try:
-        return fixators.build_fixator(spec, solution, printer, config, held_faces=held, against_cured=against)
+        return fixators.build_fixator(build.spec, solution, printer, build.config, held_faces=variant.held_faces,
+                                      against_cured=variant.against_cured)
     except FixatorError as error:  # the solve stays written; this stage is marked FAILED
-        raise _Failed(f"{label}{error}") from error
+        raise _Failed(f"{build.label}{error}") from error
 
 
 class _Failed(Exception):
@@ -71,9 +67,6 @@ def run(context: Context) -> StageReport:
     habitat = context.habitat
     if habitat is None:
         raise StageError("fixator: no plan (run the plan stage first)")
-    if any(p.spec.model != "shell" for p in habitat.placements):
-        return StageReport(summary={"skipped": "sheet model: no hardware"}, skipped=True,
-                           message="skipped: the sheet model is a design view (zero thickness), there is nothing to hold")
     files: list[str] = []
     try:
         return _run(context, files)
@@ -83,31 +76,30 @@ def run(context: Context) -> StageReport:
 
 def _run(context: Context, files: list[str]) -> StageReport:
     import fixators
+    from liquifab.planning import variant_builds
 
     habitat = context.habitat
     summary: dict[str, object] = {}
     problems: list[str] = []
+    builds = variant_builds(context.project, habitat)
     if not habitat.is_assembly:
         (brick,) = context.project.bricks
-        (step,) = habitat.plan.steps
+        (build,) = builds
         liquid = context.solutions.get(brick.name)
         if liquid is None:
             raise StageError(f"fixator: no solved liquid body for brick {brick.name!r} (run the solve stage first)")
-        fixator = _build(context, "", brick.spec, liquid, step.held_faces, step.against_cured, step.ports)
-        context.fixators[habitat.plan.variants[0].name] = fixator
+        fixator = _build(context, build, liquid)
+        context.fixators[build.variant.name] = fixator
         files += [str(p.relative_to(context.out_dir)) for p in fixators.write_outputs(context.out_dir, fixator)]
         _summarise(fixator, "", summary, problems)
         return _report(files, summary, problems)
 
-    plan = habitat.plan
     canonical_specs = {}
-    for step in plan.steps:
-        canonical_specs.setdefault(step.canonical_key, habitat.placement(step.brick).spec.canonical()[0])
-    for variant in plan.variants:
-        spec = canonical_specs[variant.canonical_key]
-        fixator = _build(context, f"fixator variant {variant.name} (steps {', '.join(map(str, variant.steps[:8]))}): ",
-                         spec, _canonical_solution(context, spec), variant.held_faces, variant.against_cured,
-                         variant.ports)
+    for build in builds:
+        canonical_specs.setdefault(build.variant.canonical_key, build.spec)
+    for build in builds:
+        variant = build.variant
+        fixator = _build(context, build, _canonical_solution(context, build.spec))
         context.fixators[variant.name] = fixator
         files += [str(p.relative_to(context.out_dir))
                   for p in fixators.write_outputs(context.out_dir / "fixators" / variant.name, fixator)]
@@ -259,4 +251,5 @@ def _write_habitat_bom(context: Context) -> list[str]:
 
 
 STAGE = Stage(name="fixator", help=STAGE_HELP.get("fixator", "Design the fixator hardware for every brick."),
-              requires=("solve", "plan"), run=run)
+              requires=("solve", "plan"), run=run,
+              shell_only="the sheet model is a design view (zero thickness), there is nothing to hold")

@@ -30,16 +30,13 @@ def process_input(label: str, spec, solution, step=None):
 
 
 def run(context: Context) -> StageReport:
-    from firmware_cfg import RigConfig, RigError, write_outputs
+    from firmware_cfg import RigConfig, RigError, plan_program, write_outputs
 
     project = context.project
     rig = project.rig or RigConfig()
     habitat = context.habitat
     if habitat is None:
         raise StageError("rig: no plan (run the plan stage first)")
-    if any(p.spec.model != "shell" for p in habitat.placements):
-        return StageReport(summary={"skipped": "sheet model: no process program"}, skipped=True,
-                           message="skipped: the sheet model is a design view, not a process")
     steps = []
     for step in habitat.plan.steps:
         placement = habitat.placement(step.brick)
@@ -53,10 +50,8 @@ def run(context: Context) -> StageReport:
             raise StageError(f"rig: no solved liquid body for brick {step.brick!r} (run the solve stage first)")
         steps.append(process_input(label, placement.spec, solution, step))
     try:
-        paths = write_outputs(context.out_dir, rig, steps)
-        from firmware_cfg.program import plan_program
-
         context.program = plan_program(rig, steps)
+        paths = write_outputs(context.out_dir, rig, steps, context.program)
     except RigError as error:
         raise StageError(str(error)) from error
     summary = {"steps": len(steps), "polymer_volume_ml": round(sum(s.polymer_volume_mm3 for s in steps) / 1000.0, 3),
@@ -65,4 +60,5 @@ def run(context: Context) -> StageReport:
 
 
 STAGE = Stage(name="rig", help="Write the rig's firmware settings and process program (rig.gcode, rig.md).",
-              requires=("solve", "plan"), run=run)
+              requires=("solve", "plan"), run=run,
+              shell_only="the sheet model is a design view, not a process")
