@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.output_checker import check_output
@@ -141,3 +142,48 @@ def test_habitat_3d_view_has_a_step_slider_and_draws(small_assembly, tmp_path):
         pytest.skip("chromium is not installed (CI installs it: .ci/run)")
     status, log = _viewer_status(browser, small_assembly / "report.html", tmp_path / "profile")
     assert status.startswith("drew ") and int(status.split()[1]) > 3000 and "Uncaught" not in log, status
+
+
+@pytest.mark.slow
+def test_habitat_3dm_reads_back_in_rhino3dm_and_agrees_with_the_solutions(small_assembly):
+    """habitat.3dm read by McNeel's rhino3dm: mm, one shell per step on ``bricks::<type>::step<NN>-<brick>`` with the
+    step's solution volume (the 3dm mesh is reduced: kept to 0.5 %) inside its cube, and every part listed in the
+    step's placement.json on the step's hidden fixator layer, where the part file put by its world_transform is."""
+    import rhino3dm
+
+    from tests.output_checker import apply, load_body, parse_transform, read_output, volume_and_centroid
+
+    model = rhino3dm.File3dm.Read(str(small_assembly / "habitat.3dm"))
+    assert model.Settings.ModelUnitSystem == rhino3dm.UnitSystem.Millimeters
+    layers = {i: model.Layers[i] for i in range(len(model.Layers))}
+    out, problems = read_output(small_assembly)
+    assert problems == []
+    objects: dict[str, list] = {}
+    for obj in model.Objects:
+        objects.setdefault(layers[obj.Attributes.LayerIndex].FullPath, []).append(obj)
+    for step in out.steps:
+        name = f"step{step.number:02d}-{step.brick}"
+        (shell_layer,) = [p for p in objects if p.startswith("bricks::type ") and p.endswith("::" + name)]
+        (shell,) = objects[shell_layer]
+        vertices = np.array([[v.X, v.Y, v.Z] for v in shell.Geometry.Vertices])
+        faces = np.array([[f[0], f[1], f[2]] for f in shell.Geometry.Faces])
+        volume, centroid = volume_and_centroid(vertices, faces)
+        body, why = load_body(small_assembly, step)
+        assert body is not None, why
+        assert volume == pytest.approx(body.volume, rel=5e-3)
+        assert np.abs(centroid - np.array(step.position) * out.size).max() < out.size / 2
+        assert shell.Attributes.GetUserString("step") == str(step.number)
+        placement = json.loads((small_assembly / step.fixator / "placement.json").read_text())
+        fixator_layer = f"fixators::{name} fixator"
+        parts = {o.Attributes.GetUserString("part"): o for o in objects[fixator_layer]}
+        assert not next(layers[i] for i in layers if layers[i].FullPath == fixator_layer).Visible
+        assert sorted(parts) == sorted(p["name"] for p in placement["parts"])
+        for part in placement["parts"]:
+            matrix, why = parse_transform(part["world_transform"], part["name"])
+            assert matrix is not None, why
+            file_vertices, _ = out.part_mesh(small_assembly / step.fixator / part["file"])
+            placed = apply(matrix, file_vertices)
+            mesh = parts[part["name"]].Geometry
+            rhino = np.array([[v.X, v.Y, v.Z] for v in mesh.Vertices])
+            assert np.allclose(rhino.min(axis=0), placed.min(axis=0), atol=0.05)
+            assert np.allclose(rhino.max(axis=0), placed.max(axis=0), atol=0.05)

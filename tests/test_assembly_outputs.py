@@ -190,3 +190,37 @@ def test_habitat_models_read_back(tmp_path):
         assert np.allclose(mesh.bounds.mean(axis=0), np.array(step.position) * L, atol=1.0)
     text = (tmp_path / "a" / "habitat.obj").read_text()
     assert [line[2:] for line in text.splitlines() if line.startswith("o ")] == names
+
+
+def test_habitat_3dm_is_byte_identical_and_reads_back(tmp_path, monkeypatch):
+    """habitat.3dm: the same bytes when written at another time (openNURBS stamps the clock: normalised), layers
+    per type and step, parts on hidden layers, rhino3dm reads it back (mm, the shells' volumes)."""
+    import time as clock
+
+    import rhino3dm
+
+    from assembly.rhino_export import HabitatBody, HabitatPart, habitat_3dm, normalise_3dm, write_habitat_3dm
+
+    solution = fake_solve(reference())
+    V, F = solution.vertices, solution.liquid_faces
+    bodies = [HabitatBody(i + 1, name, "type 1 (k)", (i, 0, 0), V + np.array([i * L, 0, 0]), F)
+              for i, name in enumerate("AB")]
+    parts = [HabitatPart(1, "A", "panel_pz", V[:3] * 0.5, np.array([[0, 1, 2]]))]
+    first = write_habitat_3dm(tmp_path, bodies, parts).read_bytes()
+    clock.sleep(1.1)
+    assert habitat_3dm(list(reversed(bodies)), parts) == first
+    model = rhino3dm.File3dm.Read(str(tmp_path / "habitat.3dm"))
+    assert str(model.Created) == "2000-01-01 00:00:00"
+    assert model.Settings.ModelUnitSystem == rhino3dm.UnitSystem.Millimeters
+    paths = [model.Layers[i].FullPath for i in range(len(model.Layers))]
+    assert paths == ["bricks", "bricks::type 1 (k)", "bricks::type 1 (k)::step01-A", "bricks::type 1 (k)::step02-B",
+                     "fixators", "fixators::step01-A fixator"]
+    assert [model.Layers[i].Visible for i in range(len(paths))] == [True] * 4 + [False] * 2
+    shells = [o for o in model.Objects if o.Attributes.GetUserString("brick") and not o.Attributes.GetUserString("part")]
+    for obj, body in zip(shells, bodies):
+        mesh = trimesh.Trimesh([[v.X, v.Y, v.Z] for v in obj.Geometry.Vertices],
+                               [[f[0], f[1], f[2]] for f in obj.Geometry.Faces], process=False)
+        assert mesh.volume == pytest.approx(solution.volume, rel=1e-6)
+        assert obj.Attributes.GetUserString("position") == " ".join(map(str, body.position))
+    with pytest.raises(ValueError, match="not a 3dm"):
+        normalise_3dm(b"solid x")

@@ -109,6 +109,7 @@ def _run(context: Context, files: list[str]) -> StageReport:
     files += _write_habitat_bom(context)
     if context.project.assembly is not None and context.project.assembly.include_fixators_in_step:
         files += _write_assembly_step_with_fixators(context)
+    files += _write_habitat_3dm_with_fixators(context)
     summary["collision and removal check"] = report.message
     problems += report.errors()
     return _report(files, summary, problems)
@@ -211,6 +212,27 @@ def _write_assembly_step_with_fixators(context: Context) -> list[str]:
     bodies = [(s.brick, *meshes[s.brick]) for s in plan.steps if s.brick in meshes]
     write_assembly_step(context.out_dir / "assembly.step", bodies, extra=extra)
     return ["assembly.step"]
+
+
+def _write_habitat_3dm_with_fixators(context: Context) -> list[str]:
+    """habitat.3dm again (the plan stage wrote the shells), with every step's fixator parts placed on hidden
+    per-step layers."""
+    from assembly.rhino_export import HabitatPart, write_habitat_3dm
+    from liquifab.stages.plan import habitat_bodies, habitat_meshes
+
+    plan = context.habitat.plan
+    meshes = habitat_meshes(context)
+    if not meshes:
+        return []
+    parts = []
+    for step in plan.steps:
+        rotation = np.array(step.to_variant.inverse().matrix, float)  # variant frame -> the brick's axes
+        origin = np.asarray(step.position, float) * plan.size
+        for part in context.fixators[plan.variants[step.variant].name].printed_parts:
+            vertices = np.asarray(part.mesh.vertices, float) @ rotation.T + origin
+            parts.append(HabitatPart(step.index, step.brick, part.name, vertices, np.asarray(part.mesh.faces)))
+    write_habitat_3dm(context.out_dir, habitat_bodies(context, meshes), parts)
+    return ["habitat.3dm"]
 
 
 def _write_habitat_bom(context: Context) -> list[str]:

@@ -57,6 +57,20 @@ def habitat_meshes(context: Context) -> dict[str, tuple[np.ndarray, np.ndarray]]
     return meshes
 
 
+def brick_type_label(plan, canonical_key: str) -> str:
+    """``type <k> (<canonical key>)``: the k-th distinct brick shape in build order (habitat.3dm's type layers)."""
+    return f"type {plan.canonical_keys.index(canonical_key) + 1} ({canonical_key})"
+
+
+def habitat_bodies(context: Context, meshes: dict[str, tuple[np.ndarray, np.ndarray]]) -> list:
+    """The placed shells as :class:`assembly.rhino_export.HabitatBody` (step, brick, type, position, mesh)."""
+    from assembly.rhino_export import HabitatBody
+
+    plan = context.habitat.plan
+    return [HabitatBody(s.index, s.brick, brick_type_label(plan, s.canonical_key), tuple(s.position), *meshes[s.brick])
+            for s in plan.steps if s.brick in meshes]
+
+
 def run(context: Context) -> StageReport:
     from assembly import AssemblyError
     from assembly.outputs import world_transform
@@ -94,6 +108,9 @@ def run(context: Context) -> StageReport:
 
         by_brick = {s.brick: s.index for s in plan.steps}
         files += write_habitat_models(context.out_dir, [(by_brick[name], name, *mesh) for name, mesh in meshes.items()])
+        from assembly.rhino_export import write_habitat_3dm
+
+        files.append(write_habitat_3dm(context.out_dir, habitat_bodies(context, meshes)))
     total = sum(volumes.values()) if len(volumes) == len(habitat.placements) else None
     summary = {
         "bricks": len(plan.steps), "fixator variants": plan.fixator_variants,

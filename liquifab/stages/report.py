@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from liquifab.stages import STAGE_HELP, Context, Stage, StageError, StageReport
@@ -23,7 +24,7 @@ def _solution_checks(name: str, model, result, project) -> list:
     checks = [Check(name, "solve converged", "pass" if result.converged else "fail", result.reason)]
     if result.target_volume:
         error = abs(result.volume - result.target_volume) / result.target_volume
-        allowed = getattr(project.solver, "volume_tolerance", 1e-9)
+        allowed = project.solver.volume_tolerance
         checks.append(Check(name, "volume error", "pass" if error <= max(allowed, 1e-9) else "fail",
                             f"|V − V₀| / V₀ = {error:.1e} (allowed {allowed:g}); V = {result.volume:.6g} mm³"))
     if result.thickness_min is not None:
@@ -67,101 +68,140 @@ def _fixator_checks(out_dir: Path, files: tuple[str, ...]) -> list:
     return checks
 
 
-def run(context: Context) -> StageReport:
-    from liquifab.report.html import Check, Picture, report_html
+SOLUTION_NUMBERS = ("area_mm2", "area_outer_mm2", "area_inner_mm2", "volume_mm3", "mean_curvature_per_mm",
+                    "pressure_per_mm", "inflation_volume_mm3", "thickness_min_mm", "thickness_max_mm",
+                    "thickness_mean_mm", "closing_volume_mm3", "uniform_volume_mm3", "vertices", "faces", "iterations",
+                    "seconds")
+"""The solution numbers the report's table shows, in this order."""
+
+
+@dataclass
+class _Page:
+    """What the report page collects while the stage runs."""
+
+    files: list[str] = field(default_factory=list)
+    pictures: list = field(default_factory=list)
+    checks: list = field(default_factory=list)
+    models: dict = field(default_factory=dict)
+    glb: tuple[str, Path] | None = None
+
+
+def _distinct_bricks(context: Context) -> list:
+    """The project's solved bricks, one per distinct shape (one set of pictures each)."""
+    seen, distinct = set(), []
+    for brick in context.project.bricks:
+        key = brick.spec.canonical()[0]
+        if brick.name in context.solutions and key not in seen:
+            seen.add(key)
+            distinct.append(brick)
+    return distinct
+
+
+def _brick_pictures(context: Context, distinct: list, page: _Page) -> None:
+    from liquifab.report.html import Picture
     from liquifab.report.model import from_result
     from liquifab.report.pictures import brick_pictures
     from liquifab.solving import solution_summary
 
-    project = context.project
     out = context.out_dir
-    solutions = context.solutions
-    if not solutions:
-        raise StageError("report: no solved liquid body (run the solve stage first)")
-    started = time.perf_counter()
-    bricks = [b for b in project.bricks if b.name in solutions]
-    several = len(project.bricks) > 1
-    seen, distinct = set(), []
-    for brick in bricks:  # one set of pictures per distinct shape
-        key = brick.spec.canonical()[0]
-        if key not in seen:
-            seen.add(key)
-            distinct.append(brick)
-    files: list[str] = []
-    pictures: list[Picture] = []
-    glb = None
-    checks: list = []
-    numbers = []
-    models = {}
+    several = len(context.project.bricks) > 1
     for brick in distinct:
-        result = solutions[brick.name]
+        result = context.solutions[brick.name]
         model = from_result(result, brick.name, numbers=solution_summary(result, brick.spec))
-        models[brick.name] = model
-        directory = out / "report" / brick.name if several else out
-        for caption, path in brick_pictures(model, directory):
+        page.models[brick.name] = model
+        for caption, path in brick_pictures(model, out / "report" / brick.name if several else out):
             rel = str(path.relative_to(out))
-            files.append(rel)
+            page.files.append(rel)
             if path.suffix == ".png":
-                pictures.append(Picture(caption, path, rel))
-            elif glb is None:
-                glb = (rel, path)
-    for brick in bricks:
-        checks += _solution_checks(brick.name, models.get(brick.name) or from_result(solutions[brick.name]),
-                                   solutions[brick.name], project)
-    fixator_report = context.reports.get("fixator")
-    if fixator_report is not None and fixator_report.files:
-        checks += _fixator_checks(out, fixator_report.files)
-        first = distinct[0]
-        fixator, model = _fixator_and_body(context, first, models)
-        if fixator is not None:
-            import numpy as np
+                page.pictures.append(Picture(caption, path, rel))
+            elif page.glb is None:
+                page.glb = (rel, path)
 
-            from liquifab.report.render import fixator_picture
 
-            parts = [(p.name, np.asarray(p.mesh.vertices), np.asarray(p.mesh.faces), tuple(p.color))
-                     for p in fixator.printed_parts]  # the assembled pose (the STL files are in print pose)
-            directory = out / "report" / first.name if several else out
-            path = fixator_picture(parts, model, directory / "fixator.png",
-                                   title=f"{first.name}: fixator with the liquid body (near panels left out)")
-            files.append(str(path.relative_to(out)))
-            pictures.append(Picture(f"{first.name}: fixator with the liquid body", path, files[-1]))
-    if (out / "build-order.png").is_file():
-        pictures.append(Picture("assembly plan: bricks coloured by build step", out / "build-order.png", "build-order.png"))
+def _fixator_picture(context: Context, first, page: _Page) -> None:
+    """fixator.png: the first distinct brick's fixator, assembled, with its liquid body."""
+    import numpy as np
+
+    from liquifab.report.html import Picture
+    from liquifab.report.render import fixator_picture
+
+    fixator, model = _fixator_and_body(context, first, page.models)
+    if fixator is None:
+        return
+    out = context.out_dir
+    parts = [(p.name, np.asarray(p.mesh.vertices), np.asarray(p.mesh.faces), tuple(p.color))
+             for p in fixator.printed_parts]  # the assembled pose (the STL files are in print pose)
+    directory = out / "report" / first.name if len(context.project.bricks) > 1 else out
+    path = fixator_picture(parts, model, directory / "fixator.png",
+                           title=f"{first.name}: fixator with the liquid body (near panels left out)")
+    page.files.append(str(path.relative_to(out)))
+    page.pictures.append(Picture(f"{first.name}: fixator with the liquid body", path, page.files[-1]))
+
+
+def _stage_rows(context: Context, page: _Page) -> list[tuple]:
+    """Each stage's status for the page, and a check per stage after the solve."""
+    from liquifab.report.html import Check
+
     stages = []
     for name, report in context.reports.items():
         status = "skipped" if report.skipped else "ok" if report.ok else "failed"
         stages.append((name, status, report.message, report.summary))
-        if name == "solve":
-            continue
-        verdict = "not checked" if report.skipped else "pass" if report.ok else "fail"
-        checks.append(Check(f"stage {name}", "stage result", verdict, report.message or status))
-    for name, model in models.items():
-        keys = ("area_mm2", "area_outer_mm2", "area_inner_mm2", "volume_mm3", "mean_curvature_per_mm",
-                "pressure_per_mm", "inflation_volume_mm3", "thickness_min_mm", "thickness_max_mm", "thickness_mean_mm",
-                "closing_volume_mm3", "uniform_volume_mm3", "vertices", "faces", "iterations", "seconds")
-        numbers.append((f"solution of {name}", {k: model.numbers[k] for k in keys if k in model.numbers}))
-    if context.habitat is not None and context.habitat.is_assembly:
-        from liquifab.habitat_summary import habitat_markdown
+        if name != "solve":
+            verdict = "not checked" if report.skipped else "pass" if report.ok else "fail"
+            page.checks.append(Check(f"stage {name}", "stage result", verdict, report.message or status))
+    return stages
 
-        (out / "habitat.md").write_text(habitat_markdown(context), encoding="utf-8")
-        files.append("habitat.md")
-        pictures_note = "habitat.md: what the habitat takes to make (bricks, polymer, prints, rig hours, bonds)"
-        checks.append(Check("habitat", "make-it summary written", "pass", pictures_note))
-    files.append("report.html")
-    produced = sorted({str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} | set(files)
+
+def _habitat_summary(context: Context, page: _Page) -> None:
+    from liquifab.habitat_summary import habitat_markdown
+    from liquifab.report.html import Check
+
+    (context.out_dir / "habitat.md").write_text(habitat_markdown(context), encoding="utf-8")
+    page.files.append("habitat.md")
+    page.checks.append(Check("habitat", "make-it summary written", "pass",
+                             "habitat.md: what the habitat takes to make (bricks, polymer, prints, rig hours, bonds)"))
+
+
+def run(context: Context) -> StageReport:
+    from liquifab.report.html import Picture, report_html
+    from liquifab.report.model import from_result
+
+    project = context.project
+    out = context.out_dir
+    if not context.solutions:
+        raise StageError("report: no solved liquid body (run the solve stage first)")
+    started = time.perf_counter()
+    distinct = _distinct_bricks(context)
+    page = _Page()
+    _brick_pictures(context, distinct, page)
+    for brick in (b for b in project.bricks if b.name in context.solutions):
+        result = context.solutions[brick.name]
+        page.checks += _solution_checks(brick.name, page.models.get(brick.name) or from_result(result), result, project)
+    fixator_report = context.reports.get("fixator")
+    if fixator_report is not None and fixator_report.files:
+        page.checks += _fixator_checks(out, fixator_report.files)
+        _fixator_picture(context, distinct[0], page)
+    if (out / "build-order.png").is_file():
+        page.pictures.append(Picture("assembly plan: bricks coloured by build step", out / "build-order.png",
+                                     "build-order.png"))
+    stages = _stage_rows(context, page)
+    numbers = [(f"solution of {name}", {k: model.numbers[k] for k in SOLUTION_NUMBERS if k in model.numbers})
+               for name, model in page.models.items()]
+    if context.habitat is not None and context.habitat.is_assembly:
+        _habitat_summary(context, page)
+    page.files.append("report.html")
+    produced = sorted({str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()} | set(page.files)
                       | {"project.toml", "summary.json", "summary.md"})
-    source = getattr(project, "source", "project")
-    viewer = _viewer(context, distinct[0])
-    page = report_html(title=f"LiquiFab report: {Path(str(source)).name}",
+    html = report_html(title=f"LiquiFab report: {Path(str(project.source)).name}",
                        subtitle=f"{len(project.bricks)} brick(s); stages: {', '.join(context.reports) or 'none'}",
-                       stages=stages, checks=checks, pictures=pictures, files=produced, glb=glb, numbers=numbers,
-                       viewer=viewer)
-    (out / "report.html").write_text(page, encoding="utf-8")
-    failed = [c for c in checks if c.verdict == "fail"]
+                       stages=stages, checks=page.checks, pictures=page.pictures, files=produced, glb=page.glb,
+                       numbers=numbers, viewer=_viewer(context, distinct[0]))
+    (out / "report.html").write_text(html, encoding="utf-8")
+    failed = [c for c in page.checks if c.verdict == "fail"]
     seconds = time.perf_counter() - started
-    summary = {"pictures": len(pictures), "checks passed": sum(1 for c in checks if c.verdict == "pass"),
+    summary = {"pictures": len(page.pictures), "checks passed": sum(1 for c in page.checks if c.verdict == "pass"),
                "checks failed": len(failed), "render time (s)": round(seconds, 2) if math.isfinite(seconds) else None}
-    return StageReport(files=tuple(files), summary=summary)
+    return StageReport(files=tuple(page.files), summary=summary)
 
 
 def _fixator_and_body(context: Context, first, models: dict):
