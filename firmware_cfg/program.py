@@ -8,8 +8,8 @@ Three G-code dialects (``rig.firmware.dialect``; firmware_cfg/README.md, "Firmwa
 - ``marlin`` (stock Marlin 2.x, documented codes only): the same moves, ``M400`` before every valve, jet and UV
   switch, ``M42`` jet valves, ``G4 P<ms>``, ``M302 P1``, ``M204 R``, operator steps as host ``@pause`` lines;
 - ``klipper``: ``MANUAL_STEPPER`` moves (absolute plunger positions), ``SET_PIN`` valves and cooler, the
-  ``LIQUIFAB_JET`` / ``LIQUIFAB_UV_ON`` / ``LIQUIFAB_UV_OFF`` macros of the emitted ``klipper.cfg``, ``G4 P<ms>``,
-  operator steps as host ``@pause`` lines.
+  ``LIQUIFAB_JET`` (one jet pulse) / ``LIQUIFAB_UV_EXPOSE`` (one UV exposure) macros of the emitted
+  ``klipper.cfg``, ``G4 P<ms>``, operator steps as host ``@pause`` lines.
 
 Every dialect keeps the comments ``; liquifab:step N label``, ``; liquifab:ports ...`` and ``puncture membrane
 <ring>`` that tools read.
@@ -297,6 +297,16 @@ class _Planner:
         self.sync("switching the UV source")
         self.add(f"M3 S{power}" if on else "M5", comment, kind="uv")
 
+    def exposure(self, seconds: float, comment: str) -> None:
+        """Klipper: ``LIQUIFAB_UV_EXPOSE POWER=<0-255> MS=<ms>``, the whole exposure in one command. Sent as three
+        lines (UV on, ``G4 P``, UV off) the exposure would depend on the host: Klipper schedules a command that
+        follows an idle toolhead 0.25 s ahead (toolhead.BUFFER_TIME_START), so a host pause between the lines adds
+        up to 0.25 s of UV (tests/test_klipper_live.py measured 2.72 s for a planned 2.47 s); in one macro Klipper
+        queues the UV-off with the dwell, exact to the MCU clock, and switches it off even if the host goes away."""
+        ms = int(round(seconds * 1000.0))
+        self.add(f"LIQUIFAB_UV_EXPOSE POWER={self.rig.uv.power_s} MS={ms}", comment, kind="exposure",
+                 duration_s=ms / 1000.0)
+
     def cooler(self, on: bool, comment: str) -> None:
         power = self.rig.cooling.power_s
         if self.dialect == "klipper":
@@ -385,9 +395,12 @@ def _plan_cure(pl: _Planner, rig: RigConfig, brick: BrickProcessInput, cure: Cur
         pl.cooler(True, "cooler on: the medium cannot convect")
         pl.wait(rig.cooling.precool_s, "precool")
     for s in range(cure.stages):
-        pl.uv(True, f"UV on, stage {s + 1}/{cure.stages}")
-        pl.wait(round(cure.stage_s, 2), f"exposure {fmt(cure.stage_s, 2)} s", kind="exposure")
-        pl.uv(False, "UV off")
+        if pl.dialect == "klipper":  # one command: Klipper schedules UV on, dwell and UV off together
+            pl.exposure(round(cure.stage_s, 2), f"UV exposure {fmt(cure.stage_s, 2)} s, stage {s + 1}/{cure.stages}")
+        else:
+            pl.uv(True, f"UV on, stage {s + 1}/{cure.stages}")
+            pl.wait(round(cure.stage_s, 2), f"exposure {fmt(cure.stage_s, 2)} s", kind="exposure")
+            pl.uv(False, "UV off")
         if s + 1 < cure.stages:
             pl.wait(cure.cool_pause_s, "dark pause: limit the exotherm")
     if cure.cooling:

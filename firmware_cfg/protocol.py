@@ -82,8 +82,9 @@ class PumpMeta:
     stepper: str = ""  # Klipper manual_stepper name (klipper dialect)
 
 
-# what a line does, for the sender: move (plunger), dwell, jet, uv-on, uv-off, switch (valve, cooler), setup, other
-LINE_KINDS = ("move", "dwell", "jet", "uv-on", "uv-off", "switch", "setup", "other")
+# what a line does, for the sender: move (plunger), dwell, jet, uv-on, uv-off, exposure (Klipper's
+# LIQUIFAB_UV_EXPOSE: UV on, dwell, UV off in one command), switch (valve, cooler), setup, other
+LINE_KINDS = ("move", "dwell", "jet", "uv-on", "uv-off", "exposure", "switch", "setup", "other")
 
 
 @dataclass(frozen=True)
@@ -223,6 +224,8 @@ class _Classifier:
             kp = _klipper_params(command)
             duration = float(w.get("S", 0) or 0) / 1000.0 if head == "M760" else float(kp.get("PULSE_MS", 0)) / 1000.0
             kind = "jet"
+        elif head == "LIQUIFAB_UV_EXPOSE":  # UV on, dwell, UV off in one command: the UV is on while it runs
+            duration, kind = float(_klipper_params(command).get("MS", 0)) / 1000.0, "exposure"
         elif head == "M3" or head == "LIQUIFAB_UV_ON":
             power = float(w.get("S", 255) or 0) if head == "M3" else 1.0
             self.uv = power > 0
@@ -248,6 +251,8 @@ def parse_program(text: str) -> Program:
             kind, duration, move = walker.classify(command)
         except ValueError as error:
             raise ValueError(f"G-code line {command!r}: {error}") from None
+        if kind == "exposure":
+            uv_flags[-1] = True
         kinds.append(kind)
         durations.append(duration)
         e_moves.append(move)

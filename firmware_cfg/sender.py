@@ -1,7 +1,9 @@
 """Fault-tolerant G-code sender over pyserial (a device, ``socket://``, ``loop://``, any pyserial URL).
 
-One numbered line in flight (``N<n> <cmd>*<checksum>``). Two protocols, chosen by the program's dialect
-(``; liquifab:dialect``, see firmware_cfg/README.md):
+Numbered lines (``N<n> <cmd>*<checksum>``): one in flight with a plain ``ok``, several when the firmware reports
+ADVANCED_OK's ``B<free slots>`` (:mod:`firmware_cfg.window`, bounded by the firmware's command queue and serial
+receive buffer). Two protocols, chosen by the program's dialect (``; liquifab:dialect``, see
+firmware_cfg/README.md); e.g. ``Sender("/dev/ttyACM0", journal=Path("rig.gcode.journal")).send(text)``:
 
 - **liquifab** (the LiquiFab rig firmware): ``ok N<n>`` means line n *ran*; after a timeout, a doubtful resend
   request, a reset or a reconnect the sender asks the rig (``M790``) which line it ran last, finishes an
@@ -49,6 +51,7 @@ from .protocol import (
     parse_state,
     unnumbered,
 )
+from .window import MAX_IN_FLIGHT, RX_BUFFER_BYTES, WindowedStreaming
 
 JOURNAL_MAGIC = "# liquifab-journal v1"
 # A plunger move is taken as run when M114's E moved by the line's travel within this many mm (Marlin prints
@@ -58,12 +61,22 @@ POSITION_TOLERANCE_MM = 0.02
 # a doubtful one of these may run again.
 _REPEATABLE_KINDS = ("setup", "switch", "uv-off", "uv-on", "other")
 # Lines with an effect in the world; with confirm_execution they are journaled after M400's ok.
-_EFFECT_KINDS = ("move", "dwell", "jet", "uv-on", "uv-off", "switch")
+_EFFECT_KINDS = ("move", "dwell", "jet", "uv-on", "uv-off", "exposure", "switch")
 _UV_OFF = {"liquifab": "M5", "marlin": "M5", "klipper": "LIQUIFAB_UV_OFF"}
 # liquifab protocol: the journal is fsync'ed at most this long after a line was acknowledged (group commit). The
 # rig's executed-line counter is non-volatile, so after a host crash the sender acknowledges the lines the rig ran
 # beyond the journal from that counter (M790) and never runs one twice; the marlin protocol fsyncs every line.
 JOURNAL_GROUP_S = 0.05
+# Read poll (s) of the serial port: the longest a reply waits in the OS buffer before the sender looks at it.
+READ_POLL_S = 0.02
+# A write that cannot go out within this many seconds means the link is gone (a disconnect).
+WRITE_TIMEOUT_S = 2.0
+# Seconds of replies read and dropped after opening (leftovers of an earlier run) and after a reconnect.
+OPEN_DRAIN_S = 0.05
+# Seconds for the stock-firmware banner after opening (Marlin prints start, echo lines and its SD status on reset)
+# and after a restart (``start``) before the sender talks again.
+BANNER_DRAIN_S = 0.2
+RESTART_DRAIN_S = 0.3
 # After the UV watchdog fires, the rig gets this many answer attempts of timeout_s each (a lossy link may eat one)
 # before the sender stops it with M112: the UV is on at most planned + uv_watchdog_s + 3 * timeout_s.
 WATCHDOG_ATTEMPTS = 3
@@ -211,7 +224,7 @@ def _auto_operator(text: str) -> None:
     """Default operator for ``@pause`` steps in library use: confirm at once (the CLI asks a person)."""
 
 
-class Sender:
+class Sender(WindowedStreaming):
     """Stream a program to the rig; see the module docstring for the protocols."""
 
     def __init__(
@@ -234,6 +247,8 @@ class Sender:
         confirm_execution: bool | None = None,
         operator: Callable[[str], None] | None = None,
         protocol: str = "auto",
+        max_in_flight: int = MAX_IN_FLIGHT,
+        rx_buffer_bytes: int = RX_BUFFER_BYTES,
     ) -> None:
         if protocol not in ("auto", "liquifab", "marlin"):
             raise ValueError(f"protocol = {protocol!r}: allowed auto, liquifab, marlin")
@@ -257,13 +272,20 @@ class Sender:
         self.confirm_execution = True if confirm_execution is None else confirm_execution
         self.operator = operator or _auto_operator
         self.protocol = protocol
+        if not 1 <= max_in_flight <= 1000:
+            raise ValueError(f"max_in_flight = {max_in_flight}: allowed 1..1000 lines")
+        if not 16 <= rx_buffer_bytes <= 1_000_000:
+            raise ValueError(f"rx_buffer_bytes = {rx_buffer_bytes}: allowed 16..1000000 bytes")
+        self.max_in_flight = max_in_flight  # 1: one line in flight even with ADVANCED_OK (firmware_cfg/window.py)
+        self.rx_buffer_bytes = rx_buffer_bytes  # the firmware's serial receive buffer: bytes in flight at most
         self.port: serial.SerialBase | None = None
         self._buffer = b""
 
     # ------------------------------------------------------------------ I/O
     def _open(self) -> None:
         try:
-            self.port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0.02, write_timeout=2.0)
+            self.port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=READ_POLL_S,
+                                                  write_timeout=WRITE_TIMEOUT_S)
         except (serial.SerialException, OSError, ValueError) as error:
             raise _Disconnected(f"cannot open {self.url}: {error}") from error
         self._buffer = b""
@@ -291,10 +313,13 @@ class Sender:
             if i >= 0:
                 line, self._buffer = self._buffer[:i], self._buffer[i + 1:]
                 try:
-                    return line.decode("ascii").strip()
+                    text = line.decode("ascii").strip()
                 except UnicodeDecodeError:
                     self._events.append("garbled reply ignored")
                     return "\ufffd"
+                if text.startswith("ok"):
+                    self._note_buffer(text)
+                return text
             now = time.monotonic()
             if now >= deadline:
                 return None
@@ -322,6 +347,10 @@ class Sender:
                        "operator": 0, "bytes": 0}
         self._known_boot: int | None = None
         self._nonce = 0
+        self._buffer_free = 0  # largest ADVANCED_OK B seen: the lines that may be in flight (window.py)
+        self._window_sent = 0
+        self._sizes: dict[int, int] = {}  # bytes of each line sent in the window (the receive-buffer bound)
+        self._host_done: set[int] = set()
         self._uv_forced_off = False
         self._uv_since: float | None = None
         self._start = time.monotonic()
@@ -337,7 +366,7 @@ class Sender:
             except _Disconnected as error:
                 raise SenderError(str(error), line=first, report=self._report(first, False, None)) from None
             if self._mode == "liquifab":
-                self._drain(0.05)
+                self._drain(OPEN_DRAIN_S)
                 self._sync(initial=True, resume=resume)
                 self._stream()
             else:
@@ -373,7 +402,21 @@ class Sender:
             return None
         return sent_at + self._program.durations_s[n - 1] * self.time_scale + self.uv_watchdog_s
 
+    _watchdog_attempts = WATCHDOG_ATTEMPTS
+
+    @property
+    def _uv_off_command(self) -> str:
+        return _UV_OFF[self._dialect]
+
+    def _group_commit(self) -> None:
+        """liquifab protocol: fsync the journal once its oldest unsynced line is JOURNAL_GROUP_S old."""
+        self.journal.sync_due(JOURNAL_GROUP_S)
+
     def _host_actions(self, n: int) -> None:
+        """The host steps (``@pause``) before line n, once each (a line sent again does not repeat them)."""
+        if n in self._host_done:
+            return
+        self._host_done.add(n)
         if n in self._program.host:
             self.journal.sync()
         for action in self._program.host.get(n, ()):
@@ -393,7 +436,7 @@ class Sender:
         if kind == "uv-on":
             self._uv_since = time.monotonic()
             self._uv_forced_off = False
-        elif kind == "uv-off":
+        elif kind in ("uv-off", "exposure"):  # an exposure command ends with the UV off
             self._uv_since = None
             self._uv_forced_off = False
         if self.progress is not None:
@@ -429,7 +472,7 @@ class Sender:
                 continue
             self._stats["reconnects"] += 1
             self._events.append(f"reconnected after {attempt + 1} attempt(s)")
-            self._drain(0.05)
+            self._drain(OPEN_DRAIN_S)
             return
         raise SenderError(
             f"lost the connection to {self.url} at line {n} and could not reconnect after "
@@ -472,6 +515,14 @@ class Sender:
         while self._next <= program.total:
             n = self._next
             self._host_actions(n)
+            if self._window() > 1 and self._streamable(n, n):
+                try:
+                    self._window_liquifab()
+                except _Disconnected as error:
+                    self._events.append(f"disconnected while streaming from line {self._next}: {error}")
+                    self._reconnect(self._next)
+                    self._recover()
+                continue
             retries = 0
             while self._next == n:
                 if retries > self.max_retries:
@@ -778,7 +829,7 @@ class Sender:
 
     def _handshake(self, resume: bool) -> None:
         """Set the firmware's line counter (``N<m> M110 N<m>``) and, on resume, replay the settings."""
-        self._drain(0.2)
+        self._drain(BANNER_DRAIN_S)
         m = self._next - 1
         for attempt in range(self.max_retries + 1):
             reply = self._exchange(numbered(m, f"M110 N{m}"), self.timeout_s * (1 + attempt))
@@ -786,7 +837,7 @@ class Sender:
                 self._fatal("the rig is halted (M112 or kill); reset it", self._next)
             if reply.start:
                 self._events.append("rig restarted during the handshake")
-                self._drain(0.3)
+                self._drain(RESTART_DRAIN_S)
                 continue
             if reply.ok and reply.resend is None and not reply.errors:
                 break
@@ -851,7 +902,10 @@ class Sender:
             n = self._next
             self._host_actions(n)
             try:
-                self._send_marlin(n)
+                if self._window() > 1 and self._streamable(n, n):
+                    self._window_marlin()
+                else:
+                    self._send_marlin(n)
             except _Reset:
                 self._after_reset(self._next)
             except _Disconnected as error:
@@ -880,6 +934,7 @@ class Sender:
                 raise _Reset
             if reply.watchdog:  # UV off first; then find out whether line n arrived (a probe, as after a timeout)
                 self._watchdog_marlin(n)
+                self._check_probe(n)
                 probing = True
                 continue
             if reply.rejected:
@@ -911,12 +966,24 @@ class Sender:
             else:
                 self._events.append(f"garbled reply to line {n}: probing")
             self._resync()
+            self._check_probe(n)
             probing = True
         else:
             self._fatal(f"line {n} was not acknowledged after {self.max_retries} retries", n)
         if self.confirm_execution and kind in _EFFECT_KINDS:
             self._confirm(n)
         self._acknowledge(n)
+
+    def _check_probe(self, n: int) -> None:
+        """Before line n is sent again as a probe: Klipper checks no line numbers, so a probe always runs the line
+        again. That is harmless for settings, switches, dark dwells and moves (MANUAL_STEPPER MOVE= is an absolute
+        position), not for a jet pulse or a UV exposure: stop instead (the UV is off by then)."""
+        program = self._program
+        kind = program.kinds[n - 1]
+        if self._dialect == "klipper" and (kind in ("jet", "exposure") or (kind == "dwell" and program.uv_on[n - 1])):
+            self._fatal(f"no reply to line {n} ({program.commands[n - 1]}) and Klipper checks no line numbers: "
+                        f"cannot tell whether it ran; check the rig, then resume with --resume (line {n} runs again)",
+                        n)
 
     def _resolve_duplicate(self, n: int, kind: str, e_before: float | None, probing: bool) -> bool:
         """The rig says it has line n although no clean ok for it arrived. True once line n has run: it ran
@@ -1026,8 +1093,8 @@ class Sender:
         kind = program.kinds[n - 1]
         command = program.commands[n - 1]
         self._events.append(f"rig restarted (start) while line {n} was in flight")
-        self._drain(0.3)
-        unsafe = kind in ("move", "jet") or (kind == "dwell" and program.uv_on[n - 1])
+        self._drain(RESTART_DRAIN_S)
+        unsafe = kind in ("move", "jet", "exposure") or (kind == "dwell" and program.uv_on[n - 1])
         if unsafe:
             what = {"move": "plunger move", "jet": "jet pulse"}.get(kind, "UV exposure")
             self._fatal(

@@ -187,9 +187,41 @@ def marlin_preamble(rig: RigConfig, fw: FirmwareSettings) -> str:
     return "\n".join(lines) + "\n"
 
 
+# The G-code macros of klipper.cfg the klipper dialect calls: one jet pulse, one UV exposure (one command each, so
+# Klipper schedules the whole pulse / exposure, exact to the MCU clock whatever the host does), and the manual
+# UV switches (the sender's UV watchdog sends LIQUIFAB_UV_OFF).
+KLIPPER_MACROS = (
+    "# LIQUIFAB_JET MEMBRANE=<k> PULSE_MS=<ms>: one jet pulse at membrane k",
+    "[gcode_macro LIQUIFAB_JET]",
+    "gcode:",
+    "  SET_PIN PIN=jet_{params.MEMBRANE|int} VALUE=1",
+    "  G4 P{params.PULSE_MS|int}",
+    "  SET_PIN PIN=jet_{params.MEMBRANE|int} VALUE=0",
+    "",
+    "# LIQUIFAB_UV_EXPOSE POWER=<1-255> MS=<ms>: one UV exposure (the program's; Klipper queues the UV-off",
+    "# with the dwell, so the exposure lasts MS whatever the host does)",
+    "[gcode_macro LIQUIFAB_UV_EXPOSE]",
+    "gcode:",
+    "  SET_PIN PIN=uv VALUE={params.POWER|default(255)|int}",
+    "  G4 P{params.MS|int}",
+    "  SET_PIN PIN=uv VALUE=0",
+    "",
+    "# LIQUIFAB_UV_ON POWER=<1-255> / LIQUIFAB_UV_OFF (by hand; the sender's UV watchdog sends LIQUIFAB_UV_OFF)",
+    "[gcode_macro LIQUIFAB_UV_ON]",
+    "gcode:",
+    "  SET_PIN PIN=uv VALUE={params.POWER|default(255)|int}",
+    "",
+    "[gcode_macro LIQUIFAB_UV_OFF]",
+    "gcode:",
+    "  SET_PIN PIN=uv VALUE=0",
+    "",
+)
+
+
 def klipper_fragment(rig: RigConfig, fw: FirmwareSettings) -> str:
     """``klipper.cfg``: the pumps (``[manual_stepper]`` with the soft limits), valves, jets, UV source, cooler and
-    the ``LIQUIFAB_JET`` / ``LIQUIFAB_UV_ON`` / ``LIQUIFAB_UV_OFF`` macros the klipper dialect calls.
+    the ``LIQUIFAB_JET`` / ``LIQUIFAB_UV_EXPOSE`` macros the klipper dialect calls (and ``LIQUIFAB_UV_ON`` /
+    ``LIQUIFAB_UV_OFF``: the sender's UV watchdog sends ``LIQUIFAB_UV_OFF``).
 
     Include it from printer.cfg next to ``[mcu]`` and ``[printer] kinematics: none``. Every output is off at
     shutdown (``shutdown_value: 0``), so an emergency stop (M112) also switches the UV source off.
@@ -243,21 +275,5 @@ def klipper_fragment(rig: RigConfig, fw: FirmwareSettings) -> str:
         "value: 0",
         "shutdown_value: 0",
         "",
-        "# LIQUIFAB_JET MEMBRANE=<k> PULSE_MS=<ms>: one jet pulse at membrane k",
-        "[gcode_macro LIQUIFAB_JET]",
-        "gcode:",
-        "  SET_PIN PIN=jet_{params.MEMBRANE|int} VALUE=1",
-        "  G4 P{params.PULSE_MS|int}",
-        "  SET_PIN PIN=jet_{params.MEMBRANE|int} VALUE=0",
-        "",
-        "# LIQUIFAB_UV_ON POWER=<1-255> / LIQUIFAB_UV_OFF",
-        "[gcode_macro LIQUIFAB_UV_ON]",
-        "gcode:",
-        "  SET_PIN PIN=uv VALUE={params.POWER|default(255)|int}",
-        "",
-        "[gcode_macro LIQUIFAB_UV_OFF]",
-        "gcode:",
-        "  SET_PIN PIN=uv VALUE=0",
-        "",
     ]
-    return "\n".join(lines)
+    return "\n".join(lines + list(KLIPPER_MACROS))

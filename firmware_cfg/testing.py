@@ -37,6 +37,28 @@ from dataclasses import dataclass, field
 from .protocol import RigState, checksum, format_state, modal_digest, modal_key, words
 
 _LINE_RE = re.compile(r"^N(\d+)\s+(.*)$")
+# Marlin's defaults: BUFSIZE (command queue slots, the running command included), RX_BUFFER_SIZE (serial receive
+# buffer in bytes) and BLOCK_BUFFER_SIZE (planner blocks). The simulator runs moves as it reads them, so its
+# planner is always empty: it reports P = SIM_PLANNER_BLOCKS.
+SIM_BUFSIZE = 4
+SIM_RX_BUFFER_BYTES = 128
+SIM_PLANNER_BLOCKS = 16
+# Real seconds a reset takes before the ``start`` banner (Marlin's bootloader and setup take longer; any delay
+# that lets the host see the banner after the lost replies will do).
+RESET_DELAY_S = 0.01
+# Poll period (real seconds) of a hung command loop waiting for M112, and the longest sleep of a running
+# command between two progress updates (a finer step only costs CPU).
+HANG_POLL_S = 0.005
+COMMAND_STEP_S = 0.02
+# How long the transport threads wait on the socket / queue before looking at the stop flag again.
+TRANSPORT_POLL_S = 0.05
+# Default interval (real seconds) of the ``busy: processing`` keepalive while a command runs (Marlin's default
+# HOST_KEEPALIVE is 2 s; the tests use short ones so that the sender's busy handling is exercised quickly).
+KEEPALIVE_S = 0.05
+# The fault triggers (disconnect, reset, hang) act half-way through a long command.
+FAULT_FRACTION = 0.5
+# How long ``RigServer.stop`` waits for each of its threads to end (they poll every TRANSPORT_POLL_S).
+THREAD_JOIN_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -130,7 +152,7 @@ class _Volatile:
 class SimulatedRig:
     """The firmware. ``feed(raw_line)`` processes one received line; replies go to ``self.output``."""
 
-    def __init__(self, faults: Faults | None = None, time_scale: float = 0.0, keepalive_s: float = 0.05,
+    def __init__(self, faults: Faults | None = None, time_scale: float = 0.0, keepalive_s: float = KEEPALIVE_S,
                  ok_format: str = "advanced") -> None:
         if ok_format not in ("advanced", "plain"):
             raise ValueError(f"ok_format = {ok_format!r}: allowed advanced, plain")
@@ -164,6 +186,7 @@ class SimulatedRig:
         self._hang_done = False
         self._lost_once: set[int] = set()
         self.output = None  # callable(bytes) set by the transport
+        self.buffer_free = None  # callable() -> free command slots, set by the transport (ADVANCED_OK's B)
         self.on_disconnect = None  # callable() set by the transport
 
     # ------------------------------------------------------------------ output
@@ -187,7 +210,14 @@ class SimulatedRig:
             self.counters["lost_ack"] += 1
             self.log.append(("lost-ack", self.last))
             return
-        self._emit("ok" if self.ok_format == "plain" else f"ok N{self.last}")
+        self._emit(self._ok_text())
+
+    def _ok_text(self) -> str:
+        """``ok``, or ADVANCED_OK's ``ok N<last> P<planner free> B<command slots free>``."""
+        if self.ok_format == "plain":
+            return "ok"
+        free = self.buffer_free() if self.buffer_free is not None else SIM_BUFSIZE - 1
+        return f"ok N{self.last} P{SIM_PLANNER_BLOCKS} B{free}"
 
     def set_uv(self, power: int) -> None:
         """Switch the UV output, measuring the real time it is on."""
@@ -280,7 +310,7 @@ class SimulatedRig:
         self.counters["rejected"] += 1
         self._emit(f"Error:{message}, Last Line: {self.last}")
         self._emit(f"Resend: {self.last + 1}")
-        self._emit("ok" if self.ok_format == "plain" else f"ok N{self.last}")
+        self._emit(self._ok_text())
 
     # ------------------------------------------------------------------ execution
     def _run(self, command: str, number: int | None) -> None:
@@ -331,7 +361,7 @@ class SimulatedRig:
             self.counters["hangs"] = self.counters.get("hangs", 0) + 1
             self.log.append(("hang", number))
             while not self.halted and not self.stopping:
-                time.sleep(0.005)
+                time.sleep(HANG_POLL_S)
             raise _Halted
 
     def _do_reset(self) -> None:
@@ -343,7 +373,7 @@ class SimulatedRig:
             self.last = 0
             self.pending = None
         self.log.append(("reset", self.pending.line if self.pending else self.last))
-        time.sleep(0.01)
+        time.sleep(RESET_DELAY_S)
         self.banner()
 
     def _sleep(self, sim_s: float, number: int | None, on_fraction=None) -> None:
@@ -357,7 +387,7 @@ class SimulatedRig:
             fraction = 1.0 if real <= 0 else min(1.0, (now - start) / real)
             if on_fraction is not None:
                 on_fraction(fraction)
-            if not half_done and fraction >= 0.5:
+            if not half_done and fraction >= FAULT_FRACTION:
                 half_done = True
                 self._fault_point(number)
             if fraction >= 1.0:
@@ -367,7 +397,7 @@ class SimulatedRig:
             if now - last_busy >= self.keepalive_s:
                 self._emit("busy: processing")
                 last_busy = now
-            time.sleep(min(self.keepalive_s, max(0.0, start + real - now), 0.02))
+            time.sleep(min(self.keepalive_s, max(0.0, start + real - now), COMMAND_STEP_S))
 
     def _progress_move(self, pending: _Pending, number: int | None) -> None:
         """Move the plunger for the rest of ``pending``, updating position and dispensed steps as it goes."""
@@ -542,12 +572,26 @@ class RigServer:
     """Serve a :class:`SimulatedRig` on a TCP port (127.0.0.1) or a pseudo-terminal, in a thread."""
 
     def __init__(self, rig: SimulatedRig, *, pty: bool = False, tcp_port: int = 0, host: str = "127.0.0.1",
-                 baud: int | None = None) -> None:
+                 baud: int | None = None, bufsize: int = SIM_BUFSIZE,
+                 rx_buffer_bytes: int = SIM_RX_BUFFER_BYTES) -> None:
+        """Serve ``rig`` on a pty or TCP; ``baud`` paces the bytes like a UART. Like Marlin, the firmware holds
+        ``bufsize`` commands (the running one included) and ``rx_buffer_bytes`` of serial input behind them; a line
+        that finds both full is lost (counted as ``overflow``), e.g. ``RigServer(SimulatedRig(), pty=True)``."""
         if host not in ("127.0.0.1", "localhost", "::1"):
             raise ValueError("the simulator only listens on the loopback interface")
         if baud is not None and not 1200 <= baud <= 4_000_000:
             raise ValueError(f"baud = {baud}: allowed 1200..4000000 bit/s")
+        if not 1 <= bufsize <= 1000 or not 1 <= rx_buffer_bytes <= 1_000_000:
+            raise ValueError(f"bufsize = {bufsize} (allowed 1..1000), rx_buffer_bytes = {rx_buffer_bytes} "
+                             "(allowed 1..1000000)")
         self.rig = rig
+        self.bufsize = bufsize
+        self.rx_buffer_bytes = rx_buffer_bytes
+        self._waiting: list[int] = []  # byte counts of the lines received and not yet finished, in order
+        self._waiting_lock = threading.Lock()
+        self.max_waiting = 0  # most lines the firmware held at once (queue and receive buffer): lines in flight
+        rig.counters.setdefault("overflow", 0)
+        rig.buffer_free = lambda: max(0, self.bufsize - len(self._waiting))
         # a pty or a socket has no baud rate: with ``baud`` every byte takes 10 bit times each way (8N1), like a UART
         self.byte_s = 10.0 / baud if baud else 0.0
         self._in_free = self._out_free = 0.0
@@ -573,7 +617,7 @@ class RigServer:
             self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             self.listener.bind((host, tcp_port))
             self.listener.listen(4)
-            self.listener.settimeout(0.05)
+            self.listener.settimeout(TRANSPORT_POLL_S)
             self.port = self.listener.getsockname()[1]
             self.url = f"socket://{host}:{self.port}"
         rig.output = self._write
@@ -631,18 +675,30 @@ class RigServer:
         else:
             if self.byte_s:  # the line is there once its last byte has crossed the wire
                 self._in_free = max(self._in_free, time.monotonic()) + (len(line) + 1) * self.byte_s
+            with self._waiting_lock:  # the command queue, then the serial receive buffer behind it
+                in_rx = sum(self._waiting[self.bufsize:]) + len(line) + 1
+                if len(self._waiting) >= self.bufsize and in_rx > self.rx_buffer_bytes:
+                    self.rig.counters["overflow"] += 1
+                    self.rig.log.append(("overflow", line.decode("ascii", "replace")))
+                    return
+                self._waiting.append(len(line) + 1)
+                self.max_waiting = max(self.max_waiting, len(self._waiting))
             self._inbox.put((self._in_free, line))
 
     def _execute_forever(self) -> None:
         while not self._stop.is_set():
             try:
-                arrival, line = self._inbox.get(timeout=0.05)
+                arrival, line = self._inbox.get(timeout=TRANSPORT_POLL_S)
             except queue.Empty:
                 continue
             delay = arrival - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            self.rig.feed(line)
+            try:
+                self.rig.feed(line)
+            finally:
+                with self._waiting_lock:
+                    self._waiting.pop(0)
             if self._discard_output:  # the "disconnect" is over once the command has finished
                 with self._out_lock:
                     self._discard_output = False
@@ -651,9 +707,9 @@ class RigServer:
         self._stop.set()
         self.rig.stopping = True
         if self._thread is not None:
-            self._thread.join(timeout=5)
+            self._thread.join(timeout=THREAD_JOIN_S)
         if self._executor is not None:
-            self._executor.join(timeout=5)
+            self._executor.join(timeout=THREAD_JOIN_S)
         if self.use_pty:
             for fd in (self.master, self.slave):
                 try:
@@ -695,7 +751,7 @@ class RigServer:
             if self._conn is not conn:
                 return  # dropped by a fault
             try:
-                ready, _, _ = select.select([conn], [], [], 0.05)
+                ready, _, _ = select.select([conn], [], [], TRANSPORT_POLL_S)
             except (OSError, ValueError):
                 return
             if not ready:
@@ -722,7 +778,7 @@ class RigServer:
         buffer = b""
         while not self._stop.is_set():
             try:
-                ready, _, _ = select.select([self.master], [], [], 0.05)
+                ready, _, _ = select.select([self.master], [], [], TRANSPORT_POLL_S)
             except (OSError, ValueError):
                 return
             if not ready:

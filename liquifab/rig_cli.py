@@ -57,79 +57,98 @@ def send(
                                   "rig.firmware.confirm_execution")
     ] = None,
     yes: Annotated[
-        bool, typer.Option("--yes", help="Confirm operator steps (@pause) without asking (unattended tests only)")
+        bool, typer.Option("--yes", help="Confirm operator steps (@pause) without asking (unattended runs)")
     ] = False,
+    max_in_flight: Annotated[
+        int | None, typer.Option(min=1, max=1000, help="Most lines in flight when the firmware reports "
+                                 "ADVANCED_OK's B (1: one line at a time); default firmware_cfg.window.MAX_IN_FLIGHT")
+    ] = None,
+    rx_buffer_bytes: Annotated[
+        int | None, typer.Option(min=16, max=1_000_000, help="The firmware's serial receive buffer in bytes "
+                                 "(Marlin's RX_BUFFER_SIZE): lines beyond its free queue slots must fit in it; "
+                                 "default firmware_cfg.window.RX_BUFFER_BYTES (128)")
+    ] = None,
 ) -> None:
     """Stream GCODE to the rig at PORT, showing progress and the volume dispensed so far.
 
     The protocol follows the program's dialect (``; liquifab:dialect``): the LiquiFab firmware (ok N, M790
     recovery) or stock firmware (Marlin, Klipper: plain ok or ADVANCED_OK, resend, M400 confirmation).
-    Operator steps (``@pause`` lines of the marlin and klipper dialects) wait for Enter.
+    Operator steps (``@pause`` lines of the marlin and klipper dialects) wait for Enter on stdin; a closed stdin
+    stops the run there (the rig idle, the journal kept: continue with --resume), --yes confirms them unattended.
     """
-    from firmware_cfg import Sender, SenderError
-
     if not gcode.is_file():
         _fail(f"{gcode}: no such G-code file")
+    options = dict(baud=baud, journal=journal or gcode.with_name(gcode.name + ".journal"), timeout_s=timeout_s,
+                   long_timeout_s=long_timeout_s, max_retries=retries, reconnect_attempts=reconnect_attempts,
+                   reconnect_delay_s=reconnect_delay_s, time_scale=time_scale, keepalive_s=keepalive_s,
+                   uv_watchdog_s=uv_watchdog_s, confirm_execution=confirm)
+    from firmware_cfg.window import MAX_IN_FLIGHT, RX_BUFFER_BYTES
+
+    options.update(max_in_flight=max_in_flight or MAX_IN_FLIGHT, rx_buffer_bytes=rx_buffer_bytes or RX_BUFFER_BYTES)
     text = gcode.read_text(encoding="utf-8", errors="replace")
-    journal = journal or gcode.with_name(gcode.name + ".journal")
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[volumes]}"),
-        TimeElapsedColumn(),
-    )
+    report = _stream(port, gcode, text, options, resume=resume, yes=yes)
+    console.print(_summary(report), highlight=False)
+
+
+class _OperatorStopped(Exception):
+    """stdin closed at an operator step: the run stops there (the rig is idle, the journal kept)."""
+
+
+def _operator(progress: Progress, yes: bool):
+    """The ``@pause`` handler: confirm with --yes, else ask on stdin (Enter); EOF stops the run."""
+
+    def operator(text: str) -> None:
+        if yes:
+            progress.console.print(f"operator step (confirmed by --yes): {text}", highlight=False)
+            return
+        progress.stop()
+        try:
+            typer.prompt(f"operator step: {text}. Press Enter when done", default="", show_default=False)
+        except (typer.Abort, EOFError):
+            raise _OperatorStopped(text) from None
+        progress.start()
+
+    return operator
+
+
+def _stream(port: str, gcode: Path, text: str, options: dict, *, resume: bool, yes: bool):
+    """Run the sender with a progress bar; any failure becomes a one-line error and exit code 1."""
+    from firmware_cfg import Sender, SenderError
+
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[volumes]}"), TimeElapsedColumn())
     with Progress(*columns, console=console, transient=False) as progress:
         task = progress.add_task("streaming", total=None, volumes="")
 
         def update(n: int, total: int, mm3: tuple[float, float]) -> None:
-            progress.update(
-                task,
-                completed=n,
-                total=total,
-                volumes=f"polymer {mm3[0] / 1000.0:8.3f} ml  inflation {mm3[1] / 1000.0:8.3f} ml",
-            )
+            progress.update(task, completed=n, total=total,
+                            volumes=f"polymer {mm3[0] / 1000.0:8.3f} ml  inflation {mm3[1] / 1000.0:8.3f} ml")
 
-        def operator(text: str) -> None:
-            if yes:
-                progress.console.print(f"operator step (confirmed by --yes): {text}", highlight=False)
-                return
-            progress.stop()
-            typer.prompt(f"operator step: {text}. Press Enter when done", default="", show_default=False)
-            progress.start()
-
-        sender = Sender(
-            port,
-            baud=baud,
-            journal=journal,
-            timeout_s=timeout_s,
-            long_timeout_s=long_timeout_s,
-            max_retries=retries,
-            reconnect_attempts=reconnect_attempts,
-            reconnect_delay_s=reconnect_delay_s,
-            time_scale=time_scale,
-            keepalive_s=keepalive_s,
-            progress=update,
-            uv_watchdog_s=uv_watchdog_s,
-            confirm_execution=confirm,
-            operator=operator,
-        )
+        sender = Sender(port, progress=update, operator=_operator(progress, yes), **options)
         try:
-            report = sender.send(text, resume=resume)
+            return sender.send(text, resume=resume)
         except SenderError as error:
             progress.stop()
             _fail(str(error))
+        except _OperatorStopped as stopped:
+            progress.stop()
+            _fail(f"operator step not confirmed (stdin closed): {stopped}. The rig is idle after the M400 before "
+                  f"it; the journal ends at line {sender.journal.last}: continue with --resume (in a terminal, or "
+                  "with --yes to confirm operator steps unattended)")
         except ValueError as error:  # a malformed program
             progress.stop()
             _fail(f"{gcode}: {error}")
-    console.print(
+    raise AssertionError  # unreachable: _fail exits
+
+
+def _summary(report) -> str:
+    return (
         f"sent {len(report.acknowledged)} of {report.lines_total} lines (from line {report.first_line}) in "
         f"{report.duration_s:.1f} s: polymer {report.dispensed_mm3[0] / 1000.0:.4f} ml "
         f"({report.dispensed_steps[0]} steps), inflation {report.dispensed_mm3[1] / 1000.0:.4f} ml "
         f"({report.dispensed_steps[1]} steps); resends {report.resends}, timeouts {report.timeouts}, "
         f"reconnects {report.reconnects}, completed after reset {report.completed_by_m791}, "
-        f"watchdog {report.watchdog_trips}, operator steps {report.operator_steps} ({report.protocol} protocol)",
-        highlight=False,
+        f"watchdog {report.watchdog_trips}, operator steps {report.operator_steps} ({report.protocol} protocol)"
     )
 
 
@@ -202,6 +221,11 @@ def simulate(
     finally:
         server.stop()
         signal.signal(signal.SIGTERM, previous)
+    _write_summary(server, rig, log)
+
+
+def _write_summary(server, rig, log: Path | None) -> None:
+    """The simulator's log (executed lines, dispensed steps, counters, bytes, UV times) as JSON, and a summary."""
     summary = {
         "url": server.url,
         "executed": [[entry[1], entry[2]] for entry in rig.log if entry[0] == "exec"],
@@ -211,6 +235,7 @@ def simulate(
         "uv_real_s": rig.uv_real_s,
         "bytes": [server.bytes_in, server.bytes_out],
         "uv_exposure_s": rig.uv_exposure_s,
+        "max_waiting": server.max_waiting,
     }
     if log is not None:
         from firmware_cfg.report import write_atomic

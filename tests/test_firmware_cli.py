@@ -87,3 +87,25 @@ def test_send_a_marlin_program_asks_the_operator_at_each_pause(tmp_path):
     assert "operator step: Remove the illumination-port plug and insert the UV source" in result.output
     assert "operator steps 1 (marlin protocol)" in result.output
     assert rig.dispensed[0] == 145340 and not any("M790" in entry[2] for entry in rig.log if entry[0] == "exec")
+
+
+def test_a_closed_stdin_at_an_operator_step_stops_there_and_resume_continues(tmp_path):
+    """No one to press Enter (stdin at EOF, as under CI or nohup): the run stops at the @pause with a clear error,
+    the rig idle after the M400 before it; --resume --yes goes on from there, every line once."""
+    write_outputs(tmp_path, RigConfig.model_validate({"firmware": {"dialect": "marlin"}}), [REFERENCE])
+    gcode = tmp_path / "rig.gcode"
+    commands = [line.split(";")[0].strip() for line in gcode.read_text().splitlines() if line.split(";")[0].strip()]
+    before_pause = commands.index(next(c for c in commands if c.startswith("@pause")))  # program lines before it
+    rig = SimulatedRig(time_scale=SCALE, keepalive_s=0.02, ok_format="plain")
+    with RigServer(rig) as server:
+        stopped = CliRunner().invoke(app, ["send", server.url, str(gcode), *FAST], input="")
+        executed_at_stop = dict(rig.executed)
+        resumed = CliRunner().invoke(app, ["send", server.url, str(gcode), "--resume", "--yes", *FAST])
+    assert stopped.exit_code == 1
+    assert "operator step not confirmed (stdin closed): Remove the illumination-port plug" in stopped.output
+    assert f"the journal ends at line {before_pause}: continue with --resume" in stopped.output
+    assert executed_at_stop == {n: 1 for n in range(1, before_pause + 1)}  # nothing after the pause was sent
+    assert resumed.exit_code == 0, resumed.output
+    assert "operator step (confirmed by --yes)" in resumed.output
+    assert rig.executed == {n: 1 for n in range(1, len(commands))}  # the @pause takes no line number
+    assert rig.dispensed[0] == 145340

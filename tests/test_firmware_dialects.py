@@ -21,7 +21,7 @@ BIG = BrickProcessInput("big", 150000.0, 80000.0, 8.0, 45.0, FACES[:3])  # two r
 # SPINDLE_FEATURE or LASER_FEATURE, everything else is in a stock EXTRUDERS 2 build.
 MARLIN_DOCUMENTED = {"G1", "G4", "G92", "M3", "M5", "M42", "M83", "M92", "M106", "M107", "M201", "M203", "M204",
                      "M302", "M400", "M500", "T0", "T1"}
-KLIPPER_COMMANDS = {"MANUAL_STEPPER", "SET_PIN", "G4", "M400", "LIQUIFAB_JET", "LIQUIFAB_UV_ON", "LIQUIFAB_UV_OFF"}
+KLIPPER_COMMANDS = {"MANUAL_STEPPER", "SET_PIN", "G4", "M400", "LIQUIFAB_JET", "LIQUIFAB_UV_EXPOSE"}
 
 
 def gcode(dialect: str, steps=(REFERENCE,), **table) -> str:

@@ -11,11 +11,14 @@ program's own numbers).
 
 from __future__ import annotations
 
+import atexit
+import functools
 import math
 import re
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -50,12 +53,20 @@ def _dictionary() -> Path:
     return DICTIONARY
 
 
-@pytest.fixture(scope="module")
-def klippy(tmp_path_factory) -> Path:
-    """A private copy of the vendored host (batch mode compiles its C helper into its own folder)."""
-    root = tmp_path_factory.mktemp("klipper") / "klipper"
+@functools.lru_cache(maxsize=1)
+def _klippy_copy() -> Path:
+    """One private copy of the vendored host per test process: klippy compiles its C helper into its own folder on
+    first start (gcc, 10-30 s here), so this module and tests/test_klipper_live.py share the compiled copy."""
+    root = Path(tempfile.mkdtemp(prefix="liquifab-klipper-")) / "klipper"
+    atexit.register(shutil.rmtree, root.parent, True)
     shutil.copytree(VENDOR, root)
     return root / "klippy"
+
+
+@pytest.fixture(scope="module")
+def klippy() -> Path:
+    """The vendored host (a private copy, see :func:`_klippy_copy`)."""
+    return _klippy_copy()
 
 
 def run_batch(klippy: Path, folder: Path, rig: RigConfig, steps, extra_gcode: str = ""):

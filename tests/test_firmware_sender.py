@@ -59,11 +59,13 @@ def check_exact(rig: SimulatedRig, parsed, report, dwell_dose: bool = True):
 
 @pytest.mark.parametrize("dialect", ["liquifab", "marlin"])
 def test_watchdog_switches_the_uv_off_when_the_exposure_reply_is_lost(dialect, tmp_path):
+    """One line in flight (plain ok, or ADVANCED_OK with max_in_flight=1): nothing follows the lost reply, the
+    watchdog ends the exposure. With the window (next test) the UV-off line is already queued."""
     text, parsed = program(dialect)
     first, second = exposure_lines(parsed)
     rig = make_rig(dialect, Faults(lose_ack_lines=(first,)))
     with RigServer(rig) as server:
-        report = make_sender(server.url).send(text)
+        report = make_sender(server.url, max_in_flight=1).send(text)
     assert report.finished and report.watchdog_trips == 1 and rig.counters["lost_ack"] == 1
     check_exact(rig, parsed, report)
     (on1, off1), (on2, off2) = rig.uv_intervals
@@ -72,6 +74,21 @@ def test_watchdog_switches_the_uv_off_when_the_exposure_reply_is_lost(dialect, t
     assert planned <= off1 - on1 <= planned + MARGIN_S + REACTION_S
     assert planned <= off2 - on2 <= planned + REACTION_S  # the second stage: its ok arrived
     assert rig.uv_real_s == pytest.approx((off1 - on1) + (off2 - on2))
+
+
+def test_a_lost_exposure_reply_is_covered_by_the_next_ok_in_the_window(tmp_path):
+    """ADVANCED_OK window: the UV-off line is on the wire behind the exposure, so the rig switches the UV off on
+    time although the exposure's ok is lost; the next ok (ok N<k> = lines up to k ran) acknowledges both."""
+    text, parsed = program("liquifab")
+    first, _ = exposure_lines(parsed)
+    rig = make_rig("liquifab", Faults(lose_ack_lines=(first,)))
+    with RigServer(rig) as server:
+        report = make_sender(server.url, tmp_path / "run.journal").send(text)
+    assert report.finished and rig.counters["lost_ack"] == 1 and report.watchdog_trips == 0
+    check_exact(rig, parsed, report)
+    for on, off in rig.uv_intervals:
+        assert STAGE_S * SCALE <= off - on <= STAGE_S * SCALE + REACTION_S
+    assert (tmp_path / "run.journal").read_text().splitlines()[1:] == [f"ack {n}" for n in range(1, parsed.total + 1)]
 
 
 @pytest.mark.parametrize("dialect", ["liquifab", "marlin"])

@@ -139,10 +139,17 @@ def test_unrecoverable_link_stops_the_rig_with_m112(tmp_path):
     assert info.value.line == 1 and rig.halted and rig.executed == {}
 
 
-def test_firmware_error_stops_the_rig_and_names_the_line(tmp_path):
+@pytest.mark.parametrize("in_flight", [1, None], ids=["one-line", "window"])
+def test_firmware_error_stops_the_rig_and_names_the_line(in_flight, tmp_path):
     text = "M83\nM771 T0 S0 L1.0\nT0\nG1 E0.5 F60\nG1 E5.0 F60 ; beyond the 1 mm soft limit\nG1 E0.1 F60\n"
     rig = SimulatedRig(time_scale=SCALE)
+    journal = tmp_path / "run.journal"
+    options = {"max_in_flight": in_flight} if in_flight else {}
     with RigServer(rig) as server, pytest.raises(SenderError, match=r"soft limit.*M112 at line 5") as info:
-        sender(server.url, None).send(text)
+        sender(server.url, journal, **options).send(text)
     assert info.value.line == 5 and rig.halted
-    assert rig.position[0] == 50 and 6 not in rig.executed  # 0.5 mm at the default 100 steps/mm
+    assert journal.read_text().splitlines()[1:] == [f"ack {n}" for n in range(1, 5)]  # never the refused line
+    if in_flight == 1:  # nothing behind the refused line was sent
+        assert rig.position[0] == 50 and 6 not in rig.executed  # 0.5 mm at the default 100 steps/mm
+    else:  # line 6 was already in the firmware's queue behind it (ADVANCED_OK window): it may have run, unjournaled
+        assert rig.position[0] in (50, 60) and set(rig.executed) <= {1, 2, 3, 4, 6}
