@@ -302,9 +302,10 @@ def test_stages_share_typed_results(fake_stages, project_file, tmp_path):
 
 def test_registry_is_the_static_stage_list_in_build_order():
     found = stages.available_stages()
-    assert tuple(found) == stages.STAGE_ORDER == ("solve", "plan", "fixator", "rig", "report")
+    assert tuple(found) == stages.STAGE_ORDER == ("solve", "plan", "tolerance", "fixator", "rig", "report")
     assert all(isinstance(stage, Stage) and stage.name == name for name, stage in found.items())
-    assert found["fixator"].requires == ("solve", "plan") and found["rig"].requires == ("solve", "plan")
+    assert found["fixator"].requires == ("solve", "plan") and found["rig"].requires == ("solve", "plan", "tolerance")
+    assert found["tolerance"].requires == ("solve",)
 
 
 def test_resolve_orders_and_detects_cycles():

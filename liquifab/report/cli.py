@@ -10,10 +10,12 @@ from bricks.errors import LiquifabError
 __all__ = ["register_report_commands"]
 
 
-def _sweep(file: Path, output: Path, volume: str | None, radius: str | None, brick: str | None, marks: bool) -> None:
+def _sweep(file: Path, output: Path, volume: str | None, radius: str | None, brick: str | None, marks: bool,
+           scheduler: str | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from liquifab.compute import resolve_settings
     from liquifab.output import staged_output
     from liquifab.project import load_project
     from liquifab.report.sweep import parse_range, run_sweep, write_sweep
@@ -34,13 +36,13 @@ def _sweep(file: Path, output: Path, volume: str | None, radius: str | None, bri
         chosen = project.bricks[names.index(brick)]
     console = Console()
 
-    def progress(k, value, row):
-        if row is None:
-            console.print(f"[bold]{parameter} {k + 1}/{len(values)}[/bold]: {value:g} …", highlight=False)
-        else:
-            console.print(f"  {'ok' if row['converged'] else 'no solution'}: {row.get('reason', '')}", highlight=False)
+    def progress(k, value, row):  # a line per point as it is done (the progress bar shows the rest)
+        if row is not None:
+            console.print(f"[bold]{parameter} {k + 1}/{len(values)}[/bold] {value:g}: "
+                          f"{'ok' if row['converged'] else 'no solution'}: {row.get('reason', '')}", highlight=False)
 
-    result = run_sweep(chosen.spec, project.solver, parameter, values, progress=progress, marks=marks)
+    result = run_sweep(chosen.spec, project.solver, parameter, values, progress=progress, marks=marks,
+                       compute=resolve_settings(project.compute, scheduler), console=console)
     with staged_output(output) as staging:
         paths = write_sweep(staging, result, source=str(file))
     table = Table(title=f"sweep over {parameter}: wrote {', '.join(p.name for p in paths)} to {output}",
@@ -57,6 +59,22 @@ def _sweep(file: Path, output: Path, volume: str | None, radius: str | None, bri
         console.print(f"{name}: {value:.6g} mm³", highlight=False)
 
 
+def _mismatch(result, model, model_dir: Path) -> dict | None:
+    """The density mismatch that best explains the scan's deviation, when the build wrote the brick's response
+    (``mismatch-<brick>.npy``, the tolerance stage); None otherwise."""
+    import numpy as np
+
+    from liquifab.report.compare import mismatch_explanation
+
+    field = Path(model_dir) / f"mismatch-{model.name}.npy"
+    if not field.is_file():  # a lone brick's solution sits at the top, under whatever name the project gave it
+        lone = sorted(Path(model_dir).glob("mismatch-*.npy")) if not (Path(model_dir) / "solutions").is_dir() else []
+        if len(lone) != 1:
+            return None
+        field = lone[0]
+    return mismatch_explanation(result, model, np.load(field, allow_pickle=False))
+
+
 def _compare(scan: Path, model_dir: Path, output: Path | None, brick: str | None) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -68,9 +86,10 @@ def _compare(scan: Path, model_dir: Path, output: Path | None, brick: str | None
     model = read_model(model_dir, brick)
     vertices, faces = load_scan(scan)
     result = compare(vertices, faces, model)
+    mismatch = _mismatch(result, model, model_dir)
     output = output or scan.with_name(f"{scan.stem}-compare")
     with staged_output(output) as staging:
-        paths = write_compare_outputs(staging, result, scan_name=scan.name)
+        paths = write_compare_outputs(staging, result, scan_name=scan.name, mismatch=mismatch)
     summary = result.summary()
     ext = summary["external_surface"]
     console = Console()
@@ -89,6 +108,11 @@ def _compare(scan: Path, model_dir: Path, output: Path | None, brick: str | None
     for circle in summary["pinning_circles"]:
         table.add_row(f"pinning circle {circle['face']} (r {circle['radius_mm']:.1f}): mean / max |d| (mm)",
                       f"{circle['mean_signed_mm']:+.3f} / {circle['max_abs_mm']:.3f}")
+    if mismatch is not None:
+        table.add_row("density mismatch explaining the sag (kg/m³)", f"{mismatch['mismatch_kg_m3']:.3g}")
+        table.add_row("  gravity direction (model frame)", ", ".join(f"{v:+.2f}" for v in mismatch["gravity_direction"]))
+        table.add_row("  deviation explained", f"{100 * mismatch['explained_fraction']:.1f} %")
+        table.add_row("  RMS deviation left (mm)", f"{mismatch['rms_after_mm']:.3f}")
     console.print(table)
     if "warning" in summary:
         console.print(f"[yellow]warning[/yellow]: {summary['warning']}", highlight=False)
@@ -96,7 +120,7 @@ def _compare(scan: Path, model_dir: Path, output: Path | None, brick: str | None
 
 def register_report_commands(app: typer.Typer) -> None:
     """Add ``sweep`` and ``compare`` to the ``liquifab`` app (errors and exit codes as in :mod:`liquifab.cli`)."""
-    from liquifab.cli_common import DebugOption, FileArgument, OutOption, guarded
+    from liquifab.cli_common import DebugOption, FileArgument, OutOption, SchedulerOption, guarded
 
     @app.command()
     def sweep(file: FileArgument, output: OutOption,
@@ -107,9 +131,9 @@ def register_report_commands(app: typer.Typer) -> None:
               brick: Annotated[str | None, typer.Option("--brick", help="Brick to sweep (needed with several).")] = None,
               marks: Annotated[bool, typer.Option("--marks/--no-marks", help=(
                   "Find and mark the closing and uniform-thickness volumes (volume sweep of a shell)."))] = True,
-              debug: DebugOption = False) -> None:
+              debug: DebugOption = False, scheduler: SchedulerOption = None) -> None:
         """Solve one brick over a series of volumes or ring radii: sweep.csv, sweep.json, sweep.png."""
-        guarded(debug, lambda: _sweep(file, output, volume, radius, brick, marks))
+        guarded(debug, lambda: _sweep(file, output, volume, radius, brick, marks, scheduler))
 
     @app.command()
     def compare(scan: Annotated[Path, typer.Argument(help="3D scan of the fabricated brick (STL, PLY, OBJ).",
@@ -122,3 +146,50 @@ def register_report_commands(app: typer.Typer) -> None:
                 debug: DebugOption = False) -> None:
         """Align a 3D scan to the solved model and report the deviation (compare.json, deviation.png)."""
         guarded(debug, lambda: _compare(scan, model, output, brick))
+
+
+CacheOption = Annotated[Path | None, typer.Option("--cache", help=(
+    "Cache folder (default: $LIQUIFAB_CACHE, else ~/.cache/liquifab)."), show_default=False)]
+
+
+def _cache_root(path: Path | None) -> Path:
+    from liquifab.compute import ComputeError
+    from liquifab.result_cache import CACHE_ENV, cache_root
+
+    found = path or cache_root()
+    if found is None:
+        raise ComputeError(f"cache: disabled ({CACHE_ENV}=off); give --cache PATH")
+    return found
+
+
+def _cache_info(path: Path | None) -> None:
+    from liquifab.result_cache import ResultCache
+
+    found = ResultCache(_cache_root(path)).info()
+    typer.echo(f"cache: {found.path}\nentries: {found.entries}\nsize: {found.bytes / 1e6:.1f} MB")
+
+
+def _cache_clear(path: Path | None) -> None:
+    from liquifab.result_cache import ResultCache
+
+    folder = _cache_root(path)
+    typer.echo(f"removed {ResultCache(folder).clear()} entries from {folder}")
+
+
+def register_cache_commands(app: typer.Typer) -> None:
+    """Add ``liquifab cache info`` and ``liquifab cache clear`` (the result cache, :mod:`liquifab.result_cache`)."""
+    from liquifab.cli_common import DebugOption, guarded
+
+    cache_app = typer.Typer(no_args_is_help=True, help="The result cache: solutions kept between runs.")
+
+    @cache_app.command("info")
+    def info(cache: CacheOption = None, debug: DebugOption = False) -> None:
+        """Print where the cache is, how many solutions it holds and their size."""
+        guarded(debug, lambda: _cache_info(cache))
+
+    @cache_app.command("clear")
+    def clear(cache: CacheOption = None, debug: DebugOption = False) -> None:
+        """Remove every entry of the cache."""
+        guarded(debug, lambda: _cache_clear(cache))
+
+    app.add_typer(cache_app, name="cache")

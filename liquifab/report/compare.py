@@ -27,8 +27,8 @@ from bricks.errors import LiquifabError
 from liquifab.report.model import LiquidModel
 from solver.result import CLOSURE, OUTER, WETTED
 
-__all__ = ["CompareResult", "align", "compare", "cube_rotations", "load_scan", "point_surface_distance",
-           "write_compare_outputs"]
+__all__ = ["CompareResult", "align", "compare", "cube_rotations", "load_scan", "mismatch_explanation",
+           "point_surface_distance", "write_compare_outputs"]
 
 
 @dataclass(frozen=True)
@@ -356,6 +356,50 @@ def compare(scan_V: np.ndarray, scan_F: np.ndarray, model: LiquidModel, *, trim:
                          external=external, circles=tuple(circles), stats=result_stats)
 
 
+def mismatch_explanation(result: CompareResult, model: LiquidModel, response: np.ndarray) -> dict:
+    """How much of the external-surface deviation a density mismatch explains (issue 18).
+
+    ``response`` (n, 3) holds the model's normal deviation per kg/m³ of mismatch with gravity along -x, -y, -z
+    (:func:`liquifab.tolerance.mismatch_field`; linear in the direction, and the alignment may have turned the
+    scan by a cube rotation, so the direction is fitted too). The scan's signed deviation ``d`` is fitted, by least
+    squares over the external points, as ``r·c + n·t``: ``r`` the responses interpolated at each point's closest
+    model point, ``n·t`` a rigid offset (the alignment absorbs part of a sag). Returns ``mismatch_kg_m3`` = |c|,
+    ``gravity_direction`` -c/|c| in the model frame, the ``offset_mm`` t, the RMS and max |d| before and after
+    removing the fit, and ``explained_fraction`` ``1 - Σ residual² / Σ d²``::
+
+        explanation = mismatch_explanation(compare(V, F, model), model, mismatch_field(spec, result))
+    """
+    response = np.asarray(response, float)
+    if response.shape != (len(model.vertices), 3):
+        raise LiquifabError(f"response: expected ({len(model.vertices)}, 3) (per model vertex and axis), got {response.shape}")
+    points = result.scan_vertices[result.external]
+    d = result.deviation[result.external]
+    if len(d) < 4:
+        raise LiquifabError("scan: too few points near the external surface to fit a mismatch")
+    F = model.faces[model.labels != CLOSURE]
+    target = _Target(model.vertices, F)
+    _, face, closest = target.closest(points)
+    corners = model.vertices[F[face]]  # barycentric weights of the closest point in its face
+    e1, e2, q = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0], closest - corners[:, 0]
+    d11, d12, d22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    q1, q2 = (q * e1).sum(1), (q * e2).sum(1)
+    det = np.where(np.abs(d11 * d22 - d12**2) > 0, d11 * d22 - d12**2, 1.0)
+    b1, b2 = (d22 * q1 - d12 * q2) / det, (d11 * q2 - d12 * q1) / det
+    weights = np.stack([1 - b1 - b2, b1, b2], axis=1)
+    r = np.einsum("pk,pka->pa", weights, response[F[face]])
+    design = np.column_stack([r, target.normals[face]])
+    coef, *_ = np.linalg.lstsq(design, d, rcond=None)
+    residual = d - design @ coef
+    total = float(d @ d)
+    magnitude = float(np.linalg.norm(coef[:3]))
+    direction = (-coef[:3] / magnitude) if magnitude > 0 else np.zeros(3)
+    return {"mismatch_kg_m3": magnitude, "gravity_direction": np.round(direction, 6).tolist(),
+            "offset_mm": np.round(coef[3:], 6).tolist(),
+            "rms_before_mm": float(np.sqrt(np.mean(d**2))), "rms_after_mm": float(np.sqrt(np.mean(residual**2))),
+            "max_abs_before_mm": float(np.abs(d).max()), "max_abs_after_mm": float(np.abs(residual).max()),
+            "explained_fraction": 1.0 - float(residual @ residual) / total if total > 0 else 0.0}
+
+
 def load_scan(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and faces of a scan (STL, PLY, OBJ, …: anything trimesh reads as one mesh)."""
     import trimesh
@@ -372,15 +416,19 @@ def load_scan(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
 
 
-def write_compare_outputs(directory: Path, result: CompareResult, *, scan_name: str = "scan") -> list[Path]:
-    """``compare.json`` (numbers), ``deviation.png`` (coloured map with the circle values), ``scan-aligned.ply``
-    (scan in the model frame with per-vertex ``deviation``)."""
+def write_compare_outputs(directory: Path, result: CompareResult, *, scan_name: str = "scan",
+                          mismatch: dict | None = None) -> list[Path]:
+    """``compare.json`` (numbers; ``density_mismatch`` from :func:`mismatch_explanation` when given),
+    ``deviation.png`` (coloured map with the circle values), ``scan-aligned.ply`` (scan in the model frame with
+    per-vertex ``deviation``)."""
     from liquifab.report import render
     from solver.io import ply_bytes
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     summary = {"scan": scan_name, **result.summary()}
+    if mismatch is not None:
+        summary["density_mismatch"] = mismatch
     paths = [directory / "compare.json", directory / "deviation.png", directory / "scan-aligned.ply"]
     paths[0].write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     ext = result.stats["external_surface"]

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from fixators.model import Fixator
     from liquifab.planning import Habitat
     from liquifab.project import Project
+    from liquifab.tolerance import ToleranceReport
     from solver.result import SolveResult
 
 __all__ = [
@@ -37,13 +38,14 @@ __all__ = [
     "missing_requirements", "resolve", "run_stages",
 ]
 
-STAGE_ORDER: tuple[str, ...] = ("solve", "plan", "fixator", "rig", "report")
+STAGE_ORDER: tuple[str, ...] = ("solve", "plan", "tolerance", "fixator", "rig", "report")
 """Every stage name this version knows, in build order."""
 
 STAGE_HELP: dict[str, str] = {
     "solve": "Solve the liquid body of every distinct brick (surfaces, volumes, wall thickness).",
     "fixator": "Design the fixator hardware for every brick (STEP, STL/3MF, bill of materials).",
     "plan": "Plan the assembly order of the bricks and check shared faces.",
+    "tolerance": "How well the tank and rings must match: deviation per density mismatch, volume and ring error.",
     "rig": "Write the rig firmware settings and process programs.",
     "report": "Render thickness maps, sections and plots, and write the self-contained report.html.",
 }
@@ -72,8 +74,9 @@ class Context:
 
     The typed results of earlier stages: ``solutions`` (``{project brick name: SolveResult}`` in each brick's own
     frame) and ``solution_cache`` (one solve per canonical brick) from solve; ``habitat`` (placements and plan)
-    from plan; ``fixators`` (``{variant name: Fixator}`` in the variant's frame) from fixator; ``program`` (the rig's
-process program, one step per plan step) from rig.
+    from plan; ``fixators`` (``{variant name: Fixator}`` in the variant's frame) from fixator; ``tolerance`` (the
+    deviation answers per distinct brick) from tolerance; ``program`` (the rig's process program, one step per plan
+    step) from rig.
     """
 
     project: Project
@@ -86,6 +89,10 @@ process program, one step per plan step) from rig.
     habitat: Habitat | None = None
     fixators: dict[str, Fixator] = field(default_factory=dict)
     program: ProcessProgram | None = None
+    tolerance: ToleranceReport | None = None
+    compute: Any = None
+    """The resolved ``[compute]`` settings (``liquifab.compute.ComputeSettings``, the command's ``--scheduler``
+    applied); None: the project's table and the environment."""
 
 
 @dataclass(frozen=True)
@@ -106,9 +113,9 @@ class Stage:
 def available_stages() -> dict[str, Stage]:
     """Every stage, by name, in build order: a static list (the stage modules import their heavy pieces only
     when they run, so this is cheap)."""
-    from liquifab.stages import fixator, plan, report, rig, solve
+    from liquifab.stages import fixator, plan, report, rig, solve, tolerance
 
-    stages = {module.STAGE.name: module.STAGE for module in (solve, plan, fixator, rig, report)}
+    stages = {module.STAGE.name: module.STAGE for module in (solve, plan, tolerance, fixator, rig, report)}
     assert tuple(stages) == STAGE_ORDER
     return stages
 

@@ -152,6 +152,22 @@ def _stage_rows(context: Context, page: _Page) -> list[tuple]:
     return stages
 
 
+def _tolerance_items(context: Context, page: _Page) -> None:
+    """The tolerance stage's deviation maps and its answers, one info check per distinct brick."""
+    from liquifab.report.html import Check, Picture
+
+    out = context.out_dir
+    for path in context.tolerance.paths:
+        if path.suffix == ".png":
+            name = path.stem.removeprefix("mismatch-")
+            page.pictures.append(Picture(f"{name}: deviation from the weightless model at 1 kg/m³ density mismatch",
+                                         path, str(path.relative_to(out))))
+    for name, answers in context.tolerance.entries:
+        page.checks.append(Check(name, "tank match for 1 mm deviation (tolerance.md)", "info",
+                                 f"±{answers.mismatch_for(1.0):.3g} kg/m³ ({answers.deviation_per_kg_m3:.3g} mm per "
+                                 f"kg/m³); ±1 ml volume → {answers.deviation_for_volume():.3g} mm"))
+
+
 def _habitat_summary(context: Context, page: _Page) -> None:
     from liquifab.habitat_summary import habitat_markdown
     from liquifab.report.html import Check
@@ -181,6 +197,8 @@ def run(context: Context) -> StageReport:
     if fixator_report is not None and fixator_report.files:
         page.checks += _fixator_checks(out, fixator_report.files)
         _fixator_picture(context, distinct[0], page)
+    if context.tolerance is not None:
+        _tolerance_items(context, page)
     if (out / "build-order.png").is_file():
         page.pictures.append(Picture("assembly plan: bricks coloured by build step", out / "build-order.png",
                                      "build-order.png"))
