@@ -29,6 +29,7 @@ from liquifab.cli_common import (
     DebugOption,
     FileArgument,
     OutOption,
+    SchedulerOption,
     fail,
     guarded,
 )
@@ -94,7 +95,7 @@ def _check(file: Path, all_errors: bool) -> None:
         console.print(f"plan: {len(plan.steps)} steps, {plan.fixator_variants} fixator variant(s); first brick "
                       f"{plan.steps[0].brick}", highlight=False)
     distinct = len(project.distinct_specs())
-    tables = [name for name in ("solver", "printer", "fixator", "rig", "assembly") if name in project.raw]
+    tables = [name for name in ("solver", "printer", "fixator", "rig", "assembly", "compute") if name in project.raw]
     console.print(f"{distinct} distinct brick shape(s) up to rotation; tables: {', '.join(tables) or 'none'} "
                   f"(defaults for the rest)", highlight=False)
     console.print(f"[green]ok[/green]: {file} is valid", highlight=False)
@@ -103,9 +104,11 @@ def _check(file: Path, all_errors: bool) -> None:
 # ---------------------------------------------------------------------------------------------- build
 
 
-def run_build(file: Path, out: Path, only: list[str] | None, debug: bool) -> int:
-    """Load the project, run the stages into a staging folder, commit it to ``out``; the exit code."""
+def run_build(file: Path, out: Path, only: list[str] | None, debug: bool, scheduler: str | None = None) -> int:
+    """Load the project, run the stages into a staging folder, commit it to ``out``; the exit code. ``scheduler``
+    (``--scheduler``) overrides ``[compute] scheduler``."""
     from liquifab import stages as registry
+    from liquifab.compute import resolve_settings
     from liquifab.output import render_summary_json, render_summary_md, staged_output, write_text_atomic
     from liquifab.project import dumps_project, load_project
 
@@ -127,7 +130,8 @@ def run_build(file: Path, out: Path, only: list[str] | None, debug: bool) -> int
             raise StageError("\n".join(f"{project.source}: {p}" for p in problems))
     console = Console()
     with staged_output(out) as staging:
-        context = registry.Context(project=project, out_dir=staging, console=console, debug=debug)
+        context = registry.Context(project=project, out_dir=staging, console=console, debug=debug,
+                                   compute=resolve_settings(project.compute, scheduler))
         reports = [(name, registry.StageReport(skipped=True, message=f"requires {', '.join(gaps)}, "
                                                f"which is not in this version"))
                    for name, gaps in not_ready.items()]
@@ -170,8 +174,9 @@ def _split_only(only: str | None) -> list[str] | None:
 
 
 def _stage_command(name: str) -> Callable[..., None]:
-    def command(file: FileArgument, output: OutOption, debug: DebugOption = False) -> None:
-        code = guarded(debug, lambda: run_build(file, output, [name], debug or STATE["debug"]))
+    def command(file: FileArgument, output: OutOption, debug: DebugOption = False,
+                scheduler: SchedulerOption = None) -> None:
+        code = guarded(debug, lambda: run_build(file, output, [name], debug or STATE["debug"], scheduler))
         if code:
             raise typer.Exit(code)
 
@@ -216,10 +221,11 @@ def make_app() -> typer.Typer:
     def build(file: FileArgument, output: OutOption, debug: DebugOption = False,
               only: Annotated[str | None, typer.Option(
                   "--only", help="Comma-separated stages to run (plus what they require), of: solve, plan, fixator, "
-                                 "rig, report; default: all.")] = None) -> None:
+                                 "rig, report; default: all.")] = None,
+              scheduler: SchedulerOption = None) -> None:
         """Run every stage into one output folder, atomically (a run that fails or is killed writes nothing)."""
         names = _split_only(only)
-        code = guarded(debug, lambda: run_build(file, output, names, debug or STATE["debug"]))
+        code = guarded(debug, lambda: run_build(file, output, names, debug or STATE["debug"], scheduler))
         if code:
             raise typer.Exit(code)
 
@@ -236,6 +242,7 @@ def make_app() -> typer.Typer:
         app.command(name, help=help_text)(_stage_command(name))
     app.add_typer(rig_app, name="rig", help="Rig tools: send a program to a rig, simulate a rig, write programs.")
     register_report_commands(app)  # sweep, compare
+    importlib.import_module("liquifab.report.cli").register_cache_commands(app)  # cache info, cache clear
     return app
 
 

@@ -25,6 +25,9 @@ FileArgument = Annotated[Path, typer.Argument(help="Project file (TOML).", metav
 OutOption = Annotated[Path, typer.Option("--output", "-o", help="Output folder (created; written atomically).",
                                          show_default=False)]
 DebugOption = Annotated[bool, typer.Option("--debug", help="Show the traceback of an error.")]
+SchedulerOption = Annotated[str | None, typer.Option("--scheduler", metavar="ADDRESS", help=(
+    "Where solves run: local (processes on this machine), serial (this process) or a Dask scheduler "
+    "tcp://HOST:8786; default: [compute] scheduler, else local."), show_default=False)]
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     """What the user can act on: our own errors, and the operating system refusing a file or folder. Any other

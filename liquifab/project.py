@@ -36,6 +36,7 @@ from bricks import BrickSpec, Face, validation_messages
 from bricks.errors import LiquifabError, field_path
 from firmware_cfg.config import RigConfig
 from fixators.profiles import FixatorConfig, PrinterConfig
+from liquifab.compute import ComputeSettings
 from solver.settings import SolverSettings
 
 __all__ = [
@@ -49,6 +50,7 @@ OPTIONAL_TABLES: dict[str, type[BaseModel]] = {
     "fixator": FixatorConfig,
     "rig": RigConfig,
     "assembly": AssemblyConfig,
+    "compute": ComputeSettings,
 }
 """Optional top-level tables and the pydantic model that validates each (light modules: no CAD, no solver)."""
 
@@ -93,6 +95,9 @@ class Project:
     fixator: Any = None
     rig: Any = None
     assembly: Any = None
+    compute: Any = field(default=None, compare=False)
+    """``[compute]`` (``liquifab.compute.ComputeSettings``): where the work runs, not what it gives — so it is not
+    compared and not written to the normalized ``project.toml`` (outputs do not depend on the cluster)."""
     raw: dict = field(default_factory=dict, compare=False, repr=False)
     """The parsed TOML as read (before normalization), for tools that need something not modelled here."""
 
@@ -199,7 +204,8 @@ def _build_project(raw: dict, source: str) -> Project:
         raise ProjectError(source, list(dict.fromkeys(messages)))  # a face = "all" ring repeats its problems
     solver = tables.get("solver") or SolverSettings()
     return Project(source=source, bricks=tuple(bricks), solver=solver, printer=tables.get("printer"),
-                   fixator=tables.get("fixator"), rig=tables.get("rig"), assembly=tables.get("assembly"), raw=raw)
+                   fixator=tables.get("fixator"), rig=tables.get("rig"), assembly=tables.get("assembly"),
+                   compute=tables.get("compute"), raw=raw)
 
 
 def _placed_bricks(entries: list, messages: list[str]) -> list[PlacedBrick]:

@@ -19,9 +19,10 @@ import numpy as np
 
 from bricks import BrickSpec
 from bricks.errors import LiquifabError
+from bricks.rotations import IDENTITY, MIRRORS, ROTATIONS, CubeRotation
 from solver import INNER, OUTER, SolveResult, SolverSettings, geometry, shapes
 from solver.io import ply_bytes, stl_bytes
-from solver.solve import closing_volume, solve, uniform_volume
+from solver.solve import closing_volume, continue_radii, solve, uniform_volume
 
 
 class SolveError(LiquifabError):
@@ -65,7 +66,8 @@ def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volum
             rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r_in, ring.r_out))
         else:
             rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r))
-    return shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=coarse_edge(spec))
+    problem = shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=coarse_edge(spec))
+    return replace(problem, gravity=settings.gravity())  # [solver] density mismatch (solver.gravity); None: weightless
 
 
 def _ring_margin(spec: BrickSpec) -> float:
@@ -106,41 +108,142 @@ def named_volumes(spec: BrickSpec, settings: SolverSettings | None = None, *, un
     return NamedVolumes(closing, volume, uniform_state)
 
 
+def canonical_frame(spec: BrickSpec) -> tuple[BrickSpec, CubeRotation]:
+    """The representative of ``spec`` under all 48 cube maps (24 rotations and 24 mirrors) and the map reaching
+    it: ``spec.rotated(m) == canonical``. Every rotated or mirrored copy of a brick has the same canonical
+    form, so :func:`solve_brick` meshes and solves the same problem for all of them::
+
+        >>> canonical, m = canonical_frame(spec)                                    # doctest: +SKIP
+        >>> canonical_frame(spec.rotated(MIRRORS[3]))[0] == canonical              # doctest: +SKIP
+        True
+    """
+    best: tuple | None = None
+    for candidate_map in (IDENTITY, *ROTATIONS, *MIRRORS):  # identity first: a canonical brick keeps its frame
+        candidate = spec.rotated(candidate_map)
+        key = tuple(ring.sort_key() for ring in candidate.rings)
+        if best is None or key < best[0]:
+            best = (key, candidate, candidate_map)
+    if best is None:  # unreachable: the loop always runs
+        raise SolveError("rings: no cube map found")
+    return best[1], best[2]
+
+
 def solve_brick(spec: BrickSpec, settings: SolverSettings | None = None, *,
                 progress: Callable[[str, dict], None] | None = None, should_stop=None) -> SolveResult:
-    """Solve one brick, resolving a named volume first (on the coarse mesh, by continuation)."""
-    settings = settings or SolverSettings()
+    """Solve one brick, resolving a named volume first (on the coarse mesh, by continuation)::
+
+        >>> result = solve_brick(spec, SolverSettings(edge_length_mm=8.0))          # doctest: +SKIP
+
+    The brick is solved in its :func:`canonical_frame` and the result carried back into ``spec``'s frame, so
+    every rotation and mirror of a brick gets the same area, H, volume and walls. A shell whose surfaces cross
+    raises :class:`SolveError` saying where (the closing volume is named only when it was computed)."""
+    from assembly.cache import rotate_solution
+
+    canonical, cube_map = canonical_frame(spec)
+    result = _solve_canonical(canonical, settings or SolverSettings(), progress, should_stop)
+    return rotate_solution(result, cube_map.inverse())
+
+
+def _named_target(spec: BrickSpec, settings: SolverSettings, problem, progress):
+    """(target volume or None, the named volumes found, the problem to start from) for ``spec.volume``."""
     volume = spec.volume
-    problem = brick_problem(spec, settings)
-    named: dict[str, float] = {}
     if volume == "zero-pressure" or (volume is None and spec.model == "sheet"):
-        target = None
-    elif volume in ("closing", "uniform"):
+        return None, {}, problem
+    if volume not in ("closing", "uniform"):
+        return float(volume), {}, problem
+    try:
+        found = named_volumes(spec, settings, uniform=volume == "uniform", progress=progress)
+    except ValueError as error:  # the continuation found no closing volume: the brick, not a bug
+        raise SolveError(f"volume: {volume!r}: {error}") from error
+    named = {"closing_volume_mm3": found.closing}
+    if found.uniform is not None:
+        named["uniform_volume_mm3"] = found.uniform
+    target = found.closing if found.uniform is None else found.uniform
+    return target, named, replace(problem, vertices=found.state[0], faces=found.state[1])
+
+
+WIDEN_MM = 5.0
+"""Radius continuation (a brick whose first level fails at its own rings) starts from every ring widened by
+this much, both radii (the ring keeps its thickness): the reference brick's 20/25 rings for six 15/20 ones.
+Measured: from 20/25 the six-ring family is followed down to r_in = 15.25 mm (README, "Known limits")."""
+WIDEN_MIN_MM = 1.0
+"""Where the widened rings do not fit their faces, the widening is halved down to this; below it no
+continuation is tried."""
+RADIUS_STEP_MM = 1.0
+"""Radius change per continuation step (on the coarse mesh, 8 mm edges: an eighth of an edge, so the rims
+move less than the triangles next to them)."""
+
+
+def _widened(spec: BrickSpec) -> tuple[BrickSpec, float] | None:
+    """``spec`` with every ring's radii grown by :data:`WIDEN_MM` (halved until the rings fit), and by how much;
+    None when even :data:`WIDEN_MIN_MM` does not fit."""
+    from pydantic import ValidationError
+
+    widen = WIDEN_MM
+    while widen >= WIDEN_MIN_MM:
+        rings = [ring.model_copy(update={k: getattr(ring, k) + widen for k in ("r_in", "r_out", "r")
+                                         if getattr(ring, k) is not None}) for ring in spec.rings]
         try:
-            found = named_volumes(spec, settings, uniform=volume == "uniform", progress=progress)
-        except ValueError as error:  # the continuation found no closing volume: the brick, not a bug
-            raise SolveError(f"volume: {volume!r}: {error}") from error
-        named["closing_volume_mm3"] = found.closing
-        target = found.closing if found.uniform is None else found.uniform
-        if found.uniform is not None:
-            named["uniform_volume_mm3"] = found.uniform
-        problem = replace(problem, vertices=found.state[0], faces=found.state[1])
-    else:
-        target = float(volume)
-    result = solve(replace(problem, volume=target), settings, levels=brick_levels(spec, settings), progress=progress,
+            return BrickSpec.model_validate({**spec.model_dump(), "rings": [r.model_dump() for r in rings]}), widen
+        except (ValidationError, LiquifabError):
+            widen /= 2
+    return None
+
+
+def _continued_start(spec: BrickSpec, settings: SolverSettings, problem, target, should_stop):
+    """The first-level start found by continuation in the ring radii from widened rings: ``(problem, note)``,
+    the problem None when the continuation failed (the note says where)."""
+    widened = _widened(spec)
+    if widened is None:
+        return None, "no radius continuation (wider rings do not fit the faces)"
+    wide, widen = widened
+    steps = max(1, math.ceil(widen / RADIUS_STEP_MM - 1e-9))
+    wide_problem = replace(brick_problem(wide, settings), volume=target)
+    found, level = continue_radii(wide_problem, [c.radius for c in problem.circles], steps, settings,
+                                  should_stop=should_stop)
+    if not level.converged:
+        return None, f"radius continuation from rings {widen:g} mm wider: {level.reason}"
+    return replace(found, volume=target), f"first level by radius continuation from rings {widen:g} mm wider"
+
+
+def _solve_canonical(spec: BrickSpec, settings: SolverSettings, progress, should_stop) -> SolveResult:
+    """:func:`solve_brick` in the brick's own frame; a first level that fails at the brick's own rings (not
+    by crossing walls) is tried once more from the equilibrium of :func:`_continued_start`."""
+    problem = brick_problem(spec, settings)
+    target, named, problem = _named_target(spec, settings, problem, progress)
+    levels = brick_levels(spec, settings)
+    result = solve(replace(problem, volume=target), settings, levels=levels, progress=progress,
                    should_stop=should_stop)
+    first_failed = not result.converged and len(result.levels) == 1 and not result.levels[0]["converged"]
+    if first_failed and not (result.thickness_min is not None and result.thickness_min < 0):
+        start, note = _continued_start(spec, settings, problem, target, should_stop)
+        if start is not None:
+            continued = solve(start, settings, levels=levels, progress=progress, should_stop=should_stop)
+            result = replace(continued, reason=f"{continued.reason}; {note}") if continued.converged else \
+                replace(result, reason=f"{result.reason}; {note}, then {continued.reason}")
+        else:
+            result = replace(result, reason=f"{result.reason}; {note}")
     if result.converged and target is not None and abs(result.volume - target) > settings.volume_tolerance * target:
         result = replace(result, converged=False,
                          reason=f"volume {result.volume:.9g} mm³ misses the target {target:.9g} mm³ by more than "
                                 f"solver.volume_tolerance = {settings.volume_tolerance:g} (relative)")
-    if spec.model == "shell" and result.thickness_min is not None and result.thickness_min < 0 and volume != "closing":
-        try:
-            hint = f"; the closing volume is about {named_volumes(spec, settings, uniform=False).closing:.0f} mm³"
-        except ValueError:
-            hint = ""
-        raise SolveError(f"volume: {result.volume:.0f} mm³ is below the closing volume: the inner and outer surfaces "
-                         f"cross (minimum wall {result.thickness_min:.2f} mm){hint}")
-    return replace(result, levels=result.levels + ((named,) if named else ()))
+    crossed = spec.model == "shell" and result.thickness_min is not None and result.thickness_min < 0
+    if crossed and spec.volume != "closing":
+        raise SolveError(f"volume: {target:.6g} mm³: no shell: {result.reason}{_closing_hint(spec, settings, target)}")
+    return replace(result, named_volumes=named)
+
+
+def _closing_hint(spec: BrickSpec, settings: SolverSettings, target: float) -> str:
+    """What a refusal says about the closing volume: computed on the coarse mesh, and compared with
+    ``target`` (below it, or not: then no start found the shell that exists)."""
+    try:
+        closing = named_volumes(spec, settings, uniform=False).closing
+    except ValueError:
+        return "; no closing volume found on the coarse mesh either"
+    if target < closing:
+        return f"; {target:.6g} mm³ is below the closing volume: the closing volume is about {closing:.0f} mm³"
+    return (f"; the coarse closing volume is about {closing:.0f} mm³, below {target:.6g} mm³: a shell exists "
+            f"there, but no start reached it")
 
 
 def solution_summary(result: SolveResult, spec: BrickSpec | None = None) -> dict:
@@ -148,14 +251,14 @@ def solution_summary(result: SolveResult, spec: BrickSpec | None = None) -> dict
     def number(x):
         return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else float(x)
 
-    named = next((level for level in result.levels if "closing_volume_mm3" in level), {})
+    named = dict(getattr(result, "named_volumes", None) or {})  # duck-typed results (tests) may lack it
     summary = {
         "converged": bool(result.converged),
         "reason": result.reason,
         "area_mm2": number(result.area),
         "area_outer_mm2": number(result.area_outer),
         "area_inner_mm2": number(result.area_inner),
-        "area_mesh_mm2": number(sum(level.get("area", 0) for level in result.levels[-1:]) if result.levels else None),
+        "area_mesh_mm2": number(result.levels[-1]["area"]) if result.levels else None,
         "volume_mm3": number(result.volume),
         "mean_curvature_per_mm": number(result.mean_curvature),
         "pressure_per_mm": number(2 * result.mean_curvature),
@@ -170,7 +273,7 @@ def solution_summary(result: SolveResult, spec: BrickSpec | None = None) -> dict
         "iterations": int(result.iterations),
         "seconds": round(float(result.seconds), 3),
         "levels": [{k: (number(v) if isinstance(v, float) else v) for k, v in level.items() if k != "seconds"}
-                   for level in result.levels if "level" in level],
+                   for level in result.levels],
         **{k: number(v) for k, v in named.items()},
     }
     if spec is not None:

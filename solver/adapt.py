@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -56,6 +57,9 @@ COLLAPSE_MAX_TURN_COS = 0.5
 """... or when a changed face's normal would turn by more than 60° (cosine below this: a flip or a fold)..."""
 COLLAPSE_MIN_ANGLE_DEG = 5.0
 """... or when a changed face would get an angle below this (degrees) and worse than it had."""
+MIN_APEX_FACES = 4
+"""... or when an apex of the collapsed edge has fewer faces than this: a collapse takes two of them, and a
+vertex left with two faces carries a doubled (back-to-back) face."""
 
 
 def _wrap(angle: float) -> float:
@@ -66,7 +70,7 @@ class _Mesh:
     """Mutable lists for incremental edits; faces may be tombstoned (None) and compacted at the end."""
 
     def __init__(self, problem: Problem):
-        self.V = [np.asarray(v, float) for v in problem.vertices]
+        self.V: list[tuple[float, float, float]] = [tuple(v) for v in np.asarray(problem.vertices, float).tolist()]
         self.F = [list(map(int, f)) for f in problem.faces]
         self.label = [int(x) for x in problem.face_labels]
         self.fixed = [bool(x) for x in problem.fixed]
@@ -96,27 +100,21 @@ class _Mesh:
 
     def edge_lengths(self) -> list[tuple[float, tuple[int, int]]]:
         """Every edge of the live faces once: (length, (low vertex, high vertex))."""
-        out, seen = [], set()
-        for corners in self.F:
-            if corners is None:
-                continue
-            for k in range(3):
-                a, b = corners[k], corners[(k + 1) % 3]
-                key = (min(a, b), max(a, b))
-                if key not in seen:
-                    seen.add(key)
-                    out.append((self.length(a, b), key))
-        return out
+        live = np.array([corners for corners in self.F if corners is not None], np.int64).reshape(-1, 3)
+        E = geo.edges_unique(live) if len(live) else np.zeros((0, 2), np.int64)
+        V = np.asarray(self.V, float)
+        lengths = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+        return list(zip(lengths.tolist(), map(tuple, E.tolist())))
 
     def length(self, a: int, b: int) -> float:
-        return float(np.linalg.norm(self.V[a] - self.V[b]))
+        return _distance(self.V[a], self.V[b])
 
     def constrained(self, v: int) -> bool:
         return self.fixed[v] or self.circle[v] >= 0 or self.plane[v] >= 0
 
     # --- edits -----------------------------------------------------------------------------------
     def add_vertex(self, x, fixed=False, circle=-1, angle=0.0, plane=-1) -> int:
-        self.V.append(np.asarray(x, float))
+        self.V.append(tuple(float(c) for c in x))
         self.fixed.append(bool(fixed))
         self.circle.append(int(circle))
         self.angle.append(float(angle))
@@ -178,9 +176,9 @@ def _split(m: _Mesh, a: int, b: int, kind: str, faces: list[int]) -> int:
         theta = start + 0.5 * _wrap(m.angle[b] - start)
         new = m.add_vertex(m.circles[c].point(theta), fixed=True, circle=c, angle=theta)
     elif kind == "plane":
-        new = m.add_vertex(0.5 * (m.V[a] + m.V[b]), plane=m.plane[a])
+        new = m.add_vertex(_midpoint(m.V[a], m.V[b]), plane=m.plane[a])
     else:
-        new = m.add_vertex(0.5 * (m.V[a] + m.V[b]))
+        new = m.add_vertex(_midpoint(m.V[a], m.V[b]))
     for f in faces:
         corners = m.F[f]
         k = corners.index(a)
@@ -221,18 +219,40 @@ def split_long_edges(problem: Problem, target: float, ratio: float = SPLIT_RATIO
     return m.problem(problem), total
 
 
-def _face_normal(x: np.ndarray) -> np.ndarray:
-    return np.cross(x[1] - x[0], x[2] - x[0])
+Point = tuple[float, float, float]
 
 
-def _min_angle(x: np.ndarray) -> float:
+def _sub(p: Point, q: Point) -> Point:
+    return (p[0] - q[0], p[1] - q[1], p[2] - q[2])
+
+
+def _dot(p: Point, q: Point) -> float:
+    return p[0] * q[0] + p[1] * q[1] + p[2] * q[2]
+
+
+def _distance(p: Point, q: Point) -> float:
+    return math.sqrt(_dot(_sub(p, q), _sub(p, q)))
+
+
+def _midpoint(p: Point, q: Point) -> Point:
+    return (0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1]), 0.5 * (p[2] + q[2]))
+
+
+def _face_normal(x: Sequence[Point]) -> Point:
+    """The (unnormalised) normal of a triangle of three points, in plain floats: the mesh edits test a few
+    faces at a time, where numpy's per-call overhead is many times the arithmetic."""
+    u, w = _sub(x[1], x[0]), _sub(x[2], x[0])
+    return (u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0])
+
+
+def _min_angle(x: Sequence[Point]) -> float:
     best = math.pi
     for k in range(3):
-        u, w = x[(k + 1) % 3] - x[k], x[(k + 2) % 3] - x[k]
-        nu, nw = np.linalg.norm(u), np.linalg.norm(w)
+        u, w = _sub(x[(k + 1) % 3], x[k]), _sub(x[(k + 2) % 3], x[k])
+        nu, nw = math.sqrt(_dot(u, u)), math.sqrt(_dot(w, w))
         if nu == 0 or nw == 0:
             return 0.0
-        best = min(best, math.acos(max(-1.0, min(1.0, float(u @ w) / (nu * nw)))))
+        best = min(best, math.acos(max(-1.0, min(1.0, _dot(u, w) / (nu * nw)))))
     return best
 
 
@@ -251,11 +271,11 @@ def _try_collapse(m: _Mesh, a: int, b: int, target: float, max_length: float) ->
         elif cb:
             keep, gone, x = b, a, m.V[b]
         else:
-            keep, gone, x = a, b, 0.5 * (m.V[a] + m.V[b])
+            keep, gone, x = a, b, _midpoint(m.V[a], m.V[b])
     else:
         return False
     # every face around the removed vertex (and around the kept one, if it moves) is one free surface
-    movers = [gone] if np.array_equal(x, m.V[keep]) else [gone, keep]
+    movers = [gone] if x == m.V[keep] else [gone, keep]
     for v in movers:
         if m.constrained(v) and v == gone:
             return False
@@ -267,27 +287,27 @@ def _try_collapse(m: _Mesh, a: int, b: int, target: float, max_length: float) ->
         return False
     # a vertex of degree 3 would be left with a doubled face
     for c in apexes:
-        if len(m.vf[c]) <= 3:
+        if len(m.vf[c]) < MIN_APEX_FACES:
             return False
     # no flipped or crushed faces, no edge longer than the split threshold
     changed = (m.vf[a] | m.vf[b]) - set(faces)
     for f in changed:
-        old = np.array([m.V[v] for v in m.F[f]])
-        new = np.array([x if v in (a, b) else m.V[v] for v in m.F[f]])
+        old = [m.V[v] for v in m.F[f]]
+        new = [x if v in (a, b) else m.V[v] for v in m.F[f]]
         n0, n1 = _face_normal(old), _face_normal(new)
-        l0, l1 = np.linalg.norm(n0), np.linalg.norm(n1)
-        if l1 <= COLLAPSE_MIN_AREA * target * target or n0 @ n1 < COLLAPSE_MAX_TURN_COS * l0 * l1:
+        l0, l1 = math.sqrt(_dot(n0, n0)), math.sqrt(_dot(n1, n1))
+        if l1 <= COLLAPSE_MIN_AREA * target * target or _dot(n0, n1) < COLLAPSE_MAX_TURN_COS * l0 * l1:
             return False
         if _min_angle(new) < math.radians(COLLAPSE_MIN_ANGLE_DEG) and _min_angle(new) < _min_angle(old):
             return False
         for k in range(3):
-            if np.linalg.norm(new[k] - new[(k + 1) % 3]) > max_length:
+            if _distance(new[k], new[(k + 1) % 3]) > max_length:
                 return False
     for f in faces:
         m.remove_face(f)
     for f in list(m.vf[gone]):
         m.set_face(f, [keep if v == gone else v for v in m.F[f]])
-    m.V[keep] = np.asarray(x, float).copy()
+    m.V[keep] = x
     return True
 
 
@@ -355,6 +375,11 @@ REMESH_ANGLE_DEG = 15.0
 last remesh achieved, when the rings' fixed vertices keep it lower)."""
 REMESH_SPREAD = 2.5
 """... or when a free edge grows beyond this many target lengths or shrinks below 1 / this."""
+REMESH_FLOOR_FACTOR = 0.7
+"""After a remesh the angle trigger drops to this × the smallest angle the remesh reached (when that is below
+:data:`REMESH_ANGLE_DEG`): what remeshing cannot improve (triangles on the rings) must not trigger it again."""
+REMESH_SPREAD_MARGIN = 1.2
+"""... and the edge-length trigger widens to this × the spread the remesh left."""
 MAX_REMESHES = 12
 """Remeshes per level; a level that still degenerates after them is reported as not converged."""
 
@@ -436,5 +461,6 @@ def solve_level_adaptive(problem: Problem, *, target: float | None = None, max_r
         seconds += time.perf_counter() - started
         quality = mesh_quality(problem)
         # what the remesh could not improve (triangles on fixed rings) must not trigger it again at once
-        angle_floor = min(angle_deg, 0.7 * quality["min_angle"])
-        edge_spread = max(spread, 1.2 * quality["edge_max"] / target, 1.2 * target / max(quality["edge_min"], 1e-300))
+        angle_floor = min(angle_deg, REMESH_FLOOR_FACTOR * quality["min_angle"])
+        edge_spread = max(spread, REMESH_SPREAD_MARGIN * quality["edge_max"] / target,
+                          REMESH_SPREAD_MARGIN * target / max(quality["edge_min"], 1e-300))

@@ -530,7 +530,7 @@ def _parse(stdout: str):
             if "Hessian not positive definite" in line:
                 indefinite += 1
             continue
-        tok = line.split()
+        tok = [t.replace("(NaN)", "nan") for t in line.split()]  # Evolver prints a NaN as (NaN)
         kind = tok[1]
         if kind == "LEVEL":
             levels.append(dict(level=int(tok[2]), facets=int(tok[3]), vertices=int(tok[4]), area=float(tok[5]),
@@ -681,6 +681,8 @@ def _failures(levels: list[dict], final: dict, *, area: float, volume: float | N
     """Why a run is not converged (empty when it is): a level above the energy (or pressure) tolerance, the
     area estimate above ``area_tolerance``, a read-back mesh whose area or volume disagrees with Evolver's."""
     reasons = []
+    if not all(math.isfinite(x) for x in (area, final["energy"], final["pressure"])):
+        reasons.append(f"not finite: area {area!r}, energy {final['energy']!r}, pressure {final['pressure']!r} (diverged)")
     if not final["ok"]:
         bad = [lv["level"] for lv in levels
                if max(lv["energy_change"], lv["gradient_step_change"]) > energy_tolerance * abs(lv["area"])]

@@ -175,8 +175,21 @@ def directional_hessian(V: np.ndarray, F: np.ndarray, directions: np.ndarray, gr
     """
     if gravity is None or gravity.k == 0:
         return np.zeros((len(F), 3, 3))
-    d = directions[F]
-    return gravity.k * np.einsum("mia,mijab,mjb->mij", d, _height_blocks(V, F, gravity.up), d, optimize=True)
+    u = gravity.up
+    d = directions[F]  # (m, 3, 3)
+    _, S, P, p, s = _corner_terms(V, F, u)
+    dp = np.einsum("mik,mik->mi", d, p)
+    ds = np.einsum("mik,mik->mi", d, s)
+    du = d @ u
+    # the contraction of the blocks of _height_blocks, without forming them (the Newton step's hot path)
+    blocks = dp[:, :, None] * ds[:, None, :] + ds[:, :, None] * dp[:, None, :]
+    blocks += P[:, None, None] * (du[:, :, None] * du[:, None, :] + np.einsum("mi,ij->mij", du * du, np.eye(3)))
+    u_cross_d = geo.cross(np.broadcast_to(u, d.shape), d)  # u × d_j
+    couple = np.einsum("mik,mjk->mij", d, u_cross_d)  # d_i · (u × d_j) = d_iᵀ [u]× d_j
+    for i in range(3):
+        blocks[:, i, (i + 2) % 3] += S * couple[:, i, (i + 2) % 3]
+        blocks[:, i, (i + 1) % 3] -= S * couple[:, i, (i + 1) % 3]
+    return gravity.k * blocks / 24.0
 
 
 def vertex_pressure(V: np.ndarray, multiplier: float, gravity: Gravity | None) -> np.ndarray:

@@ -26,6 +26,11 @@ from solver import gravity as body
 from solver.problem import Problem
 from solver.remesh import equiangulate
 
+try:  # optional: an LDLᵀ factorisation that refactorises a fixed sparsity pattern (see _Factoriser)
+    import qdldl
+except ImportError:  # pragma: no cover - SuperLU does the same, slower
+    qdldl = None
+
 
 class Interrupted(Exception):
     """Raised through a solve when the caller's ``should_stop`` says so."""
@@ -137,8 +142,11 @@ VOLUME_SECANT_STEPS = 8
 """Secant steps of volume restoration at most: the volume along a line is a cubic, so round-off is reached
 in two or three; the bound only guards against a flat (degenerate) direction."""
 STABILITY_MAX_VERTICES = 3000
-""":func:`stability` solves a dense eigenproblem: above this many movable vertices it returns None (unknown)
-instead of spending O(n³) time and O(n²) memory."""
+""":func:`stability_dense` solves a dense eigenproblem: above this many movable vertices it returns None (unknown)
+instead of spending O(n³) time and O(n²) memory (:func:`stability` itself has no such limit)."""
+STABILITY_FACTOR_OPTIONS = dict(permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+"""SuperLU options of :func:`stability`: a symmetric ordering and diagonal pivots only, so that ``U``'s diagonal
+is the ``D`` of ``PᵀTP = LDLᵀ`` and its signs are ``T``'s inertia (the same options as the Newton steps)."""
 STABILITY_EIGEN_TOLERANCE = 1e-6
 """The smallest eigenvalue of the constrained Hessian counts as non-negative down to ``-this × n / area``
 (round-off of n eigenvalues of a matrix of area scale)."""
@@ -204,18 +212,11 @@ RESMOOTH_ANGLE_DEG = 10.0
 what remains of the level's :data:`SMOOTHING_ITERATIONS` (the mesh is rescued before it degenerates)."""
 NO_FACES_ANGLE_DEG = 90.0
 """The "smallest angle" of a mesh without free faces: never triggers the angle rules."""
-STALL_FORCE_FACTOR = 100
-"""When no damped step lowers the area (:data:`MAX_DAMPING_ATTEMPTS` refusals) and the largest scaled force
-is below ``STALL_FORCE_FACTOR × force_tolerance``, the level is reported **converged** ("area at round-off").
-
-This is a loophole, kept because changing it would change results: the level then counts as converged
-with a residual up to 100 times the tolerance it was given, and the rule does not check what the regular
-convergence test checks, namely that averaging has stopped and that the volume walk has reached the target
-(:data:`VOLUME_STEP`), so a stalled level still walking toward a distant volume, with small forces, would
-also be reported converged. An honest rule would return ``converged=False`` (or require the other two
-conditions); see the report of the solver refactor."""
-STALL_REASON = f"converged (area at round-off; residual within {STALL_FORCE_FACTOR}x tolerance)"
-"""The reason of a level accepted by the :data:`STALL_FORCE_FACTOR` rule."""
+STALL_REASON = "converged (no step lowers the area further; residual within the force tolerance)"
+"""The reason of a level whose Newton step stalled (:data:`MAX_DAMPING_ATTEMPTS` refusals) after it met the
+force tolerance and reached its target volume: only the averaging had not yet stopped, and a mesh on which no
+step lowers the area is where averaging would leave it. (The former rule accepted a residual up to 100× the
+tolerance, and a volume walk not yet at its target, as converged: issue 19.)"""
 STALLED_REASON = "no step reduces the area (stalled at a saddle or at round-off)"
 """The reason of a level whose Newton step stalled with forces above that rule's bound."""
 
@@ -228,6 +229,43 @@ def _no_fold(before: np.ndarray, after: np.ndarray, faces: np.ndarray, max_turn_
     n1 = geo.face_vectors(after, faces)
     cos = np.einsum("ij,ij->i", n0, n1) / np.maximum(np.linalg.norm(n0, axis=1) * np.linalg.norm(n1, axis=1), 1e-300)
     return bool(np.all(cos > max_turn_cos))
+
+
+SUPERLU_OPTIONS = dict(permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+"""SuperLU options of a Newton step without qdldl: a symmetric ordering and diagonal pivots (``K + μD`` is
+symmetric; an off-diagonal pivot would only hide a (near-)singular system that more damping fixes)."""
+
+
+class _Factoriser:
+    """Factorises ``K + μD`` for the damped steps of one level: with :mod:`qdldl` (an LDLᵀ without pivoting, like
+    the SuperLU options) the fill-reducing ordering and symbolic factorisation of the first system are kept and
+    every later system of the same sparsity pattern (every damping attempt and iteration until the faces or the
+    movable vertices change) is only refactorised numerically, ~3× faster than a SuperLU factorisation at 21k
+    unknowns; without qdldl, :func:`scipy.sparse.linalg.splu` with :data:`SUPERLU_OPTIONS`. Either raises
+    RuntimeError for a singular system.
+
+        >>> f = _Factoriser(object())
+        >>> float(f.factorise(sp.csc_matrix(np.array([[2.0, 0.0], [0.0, 4.0]]))).solve(np.array([2.0, 4.0]))[1])
+        1.0
+    """
+
+    def __init__(self, key: object):
+        self.key = key
+        self.solver = None
+
+    def factorise(self, system: sp.csc_matrix):
+        """An object with ``solve(b)`` for ``system`` (which keeps this factoriser's sparsity pattern)."""
+        if qdldl is None:
+            return spla.splu(system, **SUPERLU_OPTIONS)
+        try:
+            if self.solver is None:
+                self.solver = qdldl.Solver(system)
+            else:
+                self.solver.update(system)
+        except (RuntimeError, ValueError) as error:  # a zero pivot: singular
+            self.solver = None
+            raise RuntimeError(str(error)) from None
+        return self.solver
 
 
 @dataclass
@@ -248,6 +286,7 @@ class _LevelState:
     pattern: geo.PairPattern | None = None
     pattern_faces: np.ndarray | None = None
     pattern_movable: np.ndarray | None = None
+    factoriser: _Factoriser | None = None
 
 
 @dataclass(frozen=True)
@@ -300,6 +339,8 @@ def _walk_volume(state: _LevelState, B: sp.csr_matrix, Bt: sp.csr_matrix, final_
     current_volume = geo.volume(state.V, state.F)
     step_limit = VOLUME_STEP * abs(current_volume)
     target = current_volume + float(np.clip(final_target - current_volume, -step_limit, step_limit))
+    if abs(current_volume - target) <= VOLUME_RESTORE_RTOL * abs(target):
+        return target  # already there (every iteration after the walk): no gradient needed
     gradient = geo.volume_gradient(state.V, state.F)
     state.V = _restore_volume(state.V, state.F, target, (B @ (Bt @ gradient.ravel())).reshape(-1, 3), gradient)
     return target
@@ -335,6 +376,19 @@ def _stiffness(state: _LevelState, w: np.ndarray, movable: np.ndarray, direction
     return state.pattern.matrix(blocks).tocsc()
 
 
+def _damped_system(K: sp.csc_matrix, damping: np.ndarray) -> sp.csc_matrix:
+    """``K + diag(damping)`` with ``K``'s own sparsity pattern (its diagonal is always stored: every movable vertex
+    couples to itself), so that the factoriser's symbolic analysis stays valid: ``(K + μD)`` through scipy's
+    sum could drop an entry that happens to cancel."""
+    system = K.copy()
+    system.sort_indices()
+    diagonal = np.flatnonzero(np.repeat(np.arange(K.shape[1]), np.diff(system.indptr)) == system.indices)
+    if len(diagonal) != K.shape[0]:  # a structurally missing diagonal entry (not expected): the plain sum
+        return (K + sp.diags(damping)).tocsc()
+    system.data[diagonal] += damping
+    return system
+
+
 def _newton_step(lu, forces: _Forces, volume_error: float, constrained: bool) -> np.ndarray:
     """Solve the damped KKT system with the factorised ``K + μD``: ``dq`` (with ``dλ`` eliminated)."""
     step_a = lu.solve(-forces.residual)
@@ -352,16 +406,17 @@ def _damped_step(state: _LevelState, w: np.ndarray, K: sp.csc_matrix, forces: _F
     triangles (:data:`TRUST_ANGLE_FRACTION`) and folds no face; then move ``state.V`` there, lower μ and
     return the trial's smallest angle. None when :data:`MAX_DAMPING_ATTEMPTS` found no such step."""
     V, F = state.V, state.F
-    D = sp.diags(forces.vertex_area)
+    if state.factoriser is None or state.factoriser.key is not state.pattern:
+        state.factoriser = _Factoriser(state.pattern)  # a new sparsity pattern: a new ordering
+    volume_error = geo.volume(V, F) - target if constrained else 0.0  # the same for every attempt
     for _attempt in range(MAX_DAMPING_ATTEMPTS):
-        system = (K + state.mu * D).tocsc()
+        system = _damped_system(K, state.mu * forces.vertex_area)
         try:
-            lu = spla.splu(system, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                           options={"SymmetricMode": True})
+            lu = state.factoriser.factorise(system)
         except RuntimeError:  # singular: damp more
             state.mu *= SINGULAR_DAMPING_INCREASE
             continue
-        dq = _newton_step(lu, forces, geo.volume(V, F) - target if constrained else 0.0, constrained)
+        dq = _newton_step(lu, forces, volume_error, constrained)
         if not np.all(np.isfinite(dq)):
             state.mu *= SINGULAR_DAMPING_INCREASE
             continue
@@ -382,9 +437,14 @@ def _damped_step(state: _LevelState, w: np.ndarray, K: sp.csc_matrix, forces: _F
     return None
 
 
-def _stall_verdict(force: float, force_tolerance: float) -> tuple[bool, str]:
-    """(converged, reason) of a level whose Newton step stalled; see :data:`STALL_FORCE_FACTOR` (a loophole)."""
-    if force < STALL_FORCE_FACTOR * force_tolerance:
+def _stall_verdict(force: float, force_tolerance: float, at_target: bool) -> tuple[bool, str]:
+    """(converged, reason) of a level whose Newton step stalled: converged only when it meets the level's own
+    tolerance (``force < force_tolerance``) at its target volume (``at_target``); see :data:`STALL_REASON`.
+
+        >>> _stall_verdict(1e-7, 1e-6, True)[0], _stall_verdict(1e-5, 1e-6, True)[0]
+        (True, False)
+    """
+    if force < force_tolerance and at_target:
         return True, STALL_REASON
     return False, STALLED_REASON
 
@@ -419,8 +479,8 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
     Each iteration: vertex averaging in the tangent planes (mesh quality), exact volume restoration, and
     one damped Newton step on the normal displacements. Converged when the largest normal force per
     unit vertex area, times the length scale, is below ``force_tolerance`` and the averaging moves no
-    vertex by more than ``smoothing_tolerance`` of the length scale (or, see :data:`STALL_FORCE_FACTOR`,
-    when no step lowers the area and the force is within 100 times the tolerance). ``callback(record)``
+    vertex by more than ``smoothing_tolerance`` of the length scale (or, see :data:`STALL_REASON`,
+    when no step lowers the area and the force is within the tolerance at the target volume). ``callback(record)``
     sees every iteration; ``should_stop()`` returning True raises :class:`Interrupted`.
     ``smoothing_iterations`` (default :data:`SMOOTHING_ITERATIONS`) bounds the iterations that average the
     mesh first; averaging resumes when a triangle angle falls below :data:`RESMOOTH_ANGLE_DEG` (at most
@@ -466,7 +526,7 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
                 else NO_FACES_ANGLE_DEG
         angle = _damped_step(state, w, K, forces, B, Bt, target, constrained, mu_floor)
         if angle is None:
-            converged, reason = _stall_verdict(forces.force, force_tolerance)
+            converged, reason = _stall_verdict(forces.force, force_tolerance, not constrained or target == final_target)
             break
         state.angle_before = angle  # the accepted trial is the new V
         if angle < RESMOOTH_ANGLE_DEG and state.smoothing_budget > 0:
@@ -482,17 +542,13 @@ def solve_level(problem: Problem, *, max_iterations: int = 200, force_tolerance:
                        reason=reason, history=tuple(history), seconds=time.perf_counter() - start)
 
 
-def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None:
-    """True when the constrained area Hessian has no descent direction along normal displacements.
-
-    Examines ``K = Nᵀ(∇²A - λ∇²V)N`` on per-vertex normal displacements orthogonal to ∇V (the volume
-    constraint), against the vertex-area metric; None when the eigenproblem cannot be solved.
-    """
+def _stability_system(problem: Problem, V: np.ndarray, multiplier: float):
+    """``(K, mass, c, tolerance)`` of :func:`stability`: ``K = Nᵀ(∇²A - λ∇²V)N`` on per-vertex normal
+    displacements of the free (non-sliding) vertices, their vertex areas, the volume constraint ``c = N·∇V``
+    (None without a volume) and the eigenvalue tolerance; None when fewer than three vertices are free."""
     F = problem.faces
     movable = np.flatnonzero(~problem.fixed & (problem.vertex_plane < 0))
     if len(movable) < 3:
-        return None
-    if len(movable) > STABILITY_MAX_VERTICES:
         return None
     gV = geo.volume_gradient(V, F)
     normals = gV[movable] / np.maximum(np.linalg.norm(gV[movable], axis=1), 1e-300)[:, None]
@@ -500,15 +556,62 @@ def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None
     directions[movable] = normals
     lam = multiplier if problem.volume is not None else 0.0
     blocks = geo.directional_hessian(V, F, directions, problem.tension, lam)
-    blocks = blocks + body.directional_hessian(V, F, directions, problem.gravity)  # zeros without gravity
-    K = geo.PairPattern(F, movable, len(V)).matrix(blocks).toarray()
+    blocks = blocks + body.directional_hessian(V, F, directions, problem.gravity)  # gravity (zeros without)
+    K = geo.PairPattern(F, movable, len(V)).matrix(blocks)
     mass = np.maximum(geo.vertex_areas(V, F)[movable], 1e-300)
-    scaled = K / np.sqrt(np.outer(mass, mass))
-    if problem.volume is not None:
-        g = np.einsum("ij,ij->i", normals, gV[movable]) / np.sqrt(mass)
+    c = np.einsum("ij,ij->i", normals, gV[movable]) if problem.volume is not None else None
+    tolerance = STABILITY_EIGEN_TOLERANCE / geo.area(V, F, problem.tension) * len(movable)
+    return K, mass, c, tolerance
+
+
+def stability(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None:
+    """True when the constrained area Hessian has no descent direction along normal displacements::
+
+        >>> from solver import shapes
+        >>> level = solve_level(shapes.catenoid(radius=1.0, height=1.0, edge=0.3))
+        >>> stability(shapes.catenoid(radius=1.0, height=1.0, edge=0.3), level.vertices, level.multiplier)
+        True
+
+    Examines ``K = Nᵀ(∇²A - λ∇²V)N`` on per-vertex normal displacements orthogonal to ``c = N·∇V`` (the
+    volume constraint), against the vertex-area metric ``M``: stable when its smallest eigenvalue exceeds
+    ``-tolerance`` (:data:`STABILITY_EIGEN_TOLERANCE`), i.e. when ``T = K + tolerance·M`` is positive definite on
+    ``c⊥``. Decided by inertia (Sylvester's law; Haynsworth's for the bordered system ``[[T, c], [cᵀ, 0]]``)
+    from one sparse symmetric factorisation of ``T`` (:data:`STABILITY_FACTOR_OPTIONS`): ``T`` has no negative
+    pivot, or exactly one and ``cᵀT⁻¹c < 0``. This is the eigenvalue test of :func:`stability_dense` without
+    its O(n³) cost (0.1 s instead of 4 s at 3000 vertices). None when the factorisation fails (``T`` singular:
+    an eigenvalue at ``-tolerance`` exactly) and the problem is too large for the dense test.
+    """
+    system = _stability_system(problem, V, multiplier)
+    if system is None:
+        return None
+    K, mass, c, tolerance = system
+    T = (K + sp.diags(tolerance * mass)).tocsc()
+    try:
+        lu = spla.splu(T, **STABILITY_FACTOR_OPTIONS)
+    except RuntimeError:  # singular: leave it to the dense test
+        return stability_dense(problem, V, multiplier)
+    pivots = lu.U.diagonal()
+    negative = int(np.count_nonzero(pivots < 0))
+    if not np.all(np.isfinite(pivots)) or np.any(pivots == 0) or not np.array_equal(lu.perm_r, lu.perm_c):
+        return stability_dense(problem, V, multiplier)  # an off-diagonal pivot: U's signs are not the inertia
+    if c is None or negative == 0:
+        return negative == 0
+    return negative == 1 and float(c @ lu.solve(c)) < 0
+
+
+def stability_dense(problem: Problem, V: np.ndarray, multiplier: float) -> bool | None:
+    """:func:`stability` by a dense eigenproblem (the projected, mass-scaled Hessian's smallest eigenvalue against
+    ``-tolerance``): the reference the inertia test is checked against (``tests/test_solver_benchmarks.py``);
+    None above :data:`STABILITY_MAX_VERTICES` free vertices or with fewer than three."""
+    system = _stability_system(problem, V, multiplier)
+    if system is None or len(system[1]) > STABILITY_MAX_VERTICES:
+        return None
+    K, mass, c, tolerance = system
+    scaled = K.toarray() / np.sqrt(np.outer(mass, mass))
+    if c is not None:
+        g = c / np.sqrt(mass)
         g /= np.linalg.norm(g)
         projector = np.eye(len(g)) - np.outer(g, g)
         scaled = projector @ scaled @ projector
     eig = np.linalg.eigvalsh(0.5 * (scaled + scaled.T))
-    area_scale = geo.area(V, F, problem.tension)
-    return bool(eig[0] > -STABILITY_EIGEN_TOLERANCE / area_scale * len(movable))
+    return bool(eig[0] > -tolerance)

@@ -103,7 +103,8 @@ class Problem:
     volume: float | None = None
     name: str = "problem"
     gravity: Gravity | None = None
-    """A body force on the liquid (:mod:`solver.gravity`): the energy is then area + ``k ∫ h dV``."""
+    """A body force on the liquid (:mod:`solver.gravity`): the energy is then area + ``k ∫ h dV``, over the body the
+    faces enclose (a closed mesh, or one whose missing parts are fixed; meaningful with a ``volume``)."""
 
     @property
     def tension(self) -> np.ndarray:

@@ -10,6 +10,16 @@ import numpy as np
 
 from solver.topology import edge_faces
 
+EQUIANGULATE_PASSES = 6
+"""Flip passes at most: each pass flips every non-Delaunay edge whose faces no earlier flip of that pass
+touched, so a mesh that left a level's averaging needs one or two; the bound only stops a cycle."""
+FOLD_COS = 0.7
+"""An edge whose two faces' normals differ by more than ~45° (cosine below this) is a fold or a crease, not a
+badly cut flat patch: it is never flipped (a flip there would change the surface, not only its triangles)."""
+DELAUNAY_SLACK = 1e-9
+"""Opposite angles must exceed π by this (radians) for a flip: co-circular quads (exactly π) are left alone,
+so round-off cannot flip an edge back and forth."""
+
 
 def _opposite_angles(V: np.ndarray, F: np.ndarray, faces: np.ndarray, corners: np.ndarray) -> np.ndarray:
     tri = F[faces]
@@ -21,9 +31,48 @@ def _opposite_angles(V: np.ndarray, F: np.ndarray, faces: np.ndarray, corners: n
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def equiangulate(V: np.ndarray, F: np.ndarray, labels: np.ndarray, tension: np.ndarray, *, passes: int = 6,
-                 fold_cos: float = 0.7) -> tuple[np.ndarray, int]:
-    """Flip interior edges of free faces whose opposite angles sum beyond π. Returns (faces, flips)."""
+def _flip_pass(V: np.ndarray, F: np.ndarray, E: np.ndarray, owner: np.ndarray, corner: np.ndarray,
+               order: np.ndarray, fold_cos: float) -> int:
+    """Flip the candidate edges ``order`` (best first) in place in ``F``, each unless one of its faces was flipped
+    already in this pass, the new edge exists, the two faces meet at a fold (``fold_cos``) or a new face would
+    turn over. The geometric tests are evaluated for every candidate at once (vertex positions do not change
+    and a candidate's own faces are untouched until it is reached); the loop only keeps the flips disjoint."""
+    f0, f1 = owner[order, 0], owner[order, 1]
+    k0, k1 = corner[order, 0], corner[order, 1]
+    c0, c1 = F[f0, k0], F[f1, k1]
+    a, b = F[f0, (k0 + 1) % 3], F[f0, (k0 + 2) % 3]
+    n0 = np.cross(V[a] - V[c0], V[b] - V[c0])
+    n1 = np.cross(V[b] - V[c1], V[a] - V[c1])
+    cos = np.einsum("ij,ij->i", n0, n1) / np.maximum(np.linalg.norm(n0, axis=1) * np.linalg.norm(n1, axis=1), 1e-300)
+    # new faces (c0, a, c1) and (c1, b, c0) keep the orientation of (c0, a, b) and (c1, b, a)
+    m0 = np.cross(V[a] - V[c0], V[c1] - V[c0])
+    m1 = np.cross(V[b] - V[c1], V[c0] - V[c1])
+    total = n0 + n1
+    ok = (cos >= fold_cos) & (np.einsum("ij,ij->i", m0, total) > 0) & (np.einsum("ij,ij->i", m1, total) > 0) & (c0 != c1)
+    n = int(F.max()) + 1
+    existing = set((E[:, 0] * n + E[:, 1]).tolist())
+    used = np.zeros(len(F), bool)
+    flips = 0
+    for i in np.flatnonzero(ok).tolist():
+        if used[f0[i]] or used[f1[i]]:
+            continue
+        key = int(min(c0[i], c1[i])) * n + int(max(c0[i], c1[i]))
+        if key in existing:
+            continue
+        F[f0[i]] = (c0[i], a[i], c1[i])
+        F[f1[i]] = (c1[i], b[i], c0[i])
+        used[f0[i]] = used[f1[i]] = True
+        existing.add(key)
+        flips += 1
+    return flips
+
+
+def equiangulate(V: np.ndarray, F: np.ndarray, labels: np.ndarray, tension: np.ndarray, *,
+                 passes: int = EQUIANGULATE_PASSES, fold_cos: float = FOLD_COS) -> tuple[np.ndarray, int]:
+    """Flip interior edges of free faces whose opposite angles sum beyond π. Returns (faces, flips)::
+
+        >>> F, flips = equiangulate(V, F, problem.face_labels, problem.tension)     # doctest: +SKIP
+    """
     F = F.copy()
     total = 0
     for _ in range(passes):
@@ -46,38 +95,11 @@ def equiangulate(V: np.ndarray, F: np.ndarray, labels: np.ndarray, tension: np.n
             break
         a0 = _opposite_angles(V, F, owner[ids, 0], corner[ids, 0])
         a1 = _opposite_angles(V, F, owner[ids, 1], corner[ids, 1])
-        candidates = ids[a0 + a1 > np.pi + 1e-9]
+        candidates = ids[a0 + a1 > np.pi + DELAUNAY_SLACK]
         if len(candidates) == 0:
             break
-        existing = {tuple(e) for e in E}
-        used = np.zeros(len(F), bool)
-        flips = 0
         order = candidates[np.argsort(-(a0 + a1)[np.searchsorted(ids, candidates)], kind="stable")]
-        for e in order:
-            f0, f1 = owner[e]
-            if used[f0] or used[f1]:
-                continue
-            c0 = F[f0, corner[e, 0]]
-            c1 = F[f1, corner[e, 1]]
-            a, b = F[f0, (corner[e, 0] + 1) % 3], F[f0, (corner[e, 0] + 2) % 3]
-            if (min(c0, c1), max(c0, c1)) in existing or c0 == c1:
-                continue
-            n0 = np.cross(V[a] - V[c0], V[b] - V[c0])
-            n1 = np.cross(V[b] - V[c1], V[a] - V[c1])
-            cos = n0 @ n1 / max(np.linalg.norm(n0) * np.linalg.norm(n1), 1e-300)
-            if cos < fold_cos:
-                continue
-            # new faces (c0, a, c1) and (c1, b, c0) keep the orientation of (c0, a, b) and (c1, b, a)
-            new0 = np.array([c0, a, c1])
-            new1 = np.array([c1, b, c0])
-            m0 = np.cross(V[new0[1]] - V[new0[0]], V[new0[2]] - V[new0[0]])
-            m1 = np.cross(V[new1[1]] - V[new1[0]], V[new1[2]] - V[new1[0]])
-            if m0 @ (n0 + n1) <= 0 or m1 @ (n0 + n1) <= 0:
-                continue
-            F[f0], F[f1] = new0, new1
-            used[f0] = used[f1] = True
-            existing.add((min(c0, c1), max(c0, c1)))
-            flips += 1
+        flips = _flip_pass(V, F, E, owner, corner, order, fold_cos)
         total += flips
         if flips == 0:
             break

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -27,6 +28,10 @@ class SolveResult:
     ``face_labels (m,)`` one of :data:`OUTER`, :data:`INNER`, :data:`WETTED`, :data:`CLOSURE`.
     ``mean_curvature`` is ``H`` (1/mm), the volume multiplier over two: ``Δp = 2γH``, positive where the
     surface bulges out of the liquid.
+
+    ``levels`` holds one record per refinement level (and nothing else); ``named_volumes`` the named target
+    volumes a caller resolved before the solve (e.g. ``{"closing_volume_mm3": 32133.0}``), empty otherwise.
+    ``converged`` is False for a shell whose inner and outer surfaces cross (``thickness_min < 0``).
     """
 
     converged: bool
@@ -53,6 +58,7 @@ class SolveResult:
     vertex_thickness: np.ndarray | None = None
     levels: tuple[dict, ...] = field(default_factory=tuple)
     history: tuple[dict, ...] = field(default_factory=tuple)
+    named_volumes: Mapping[str, float] = field(default_factory=dict)
 
     def faces_labelled(self, *labels: int) -> np.ndarray:
         """The faces carrying any of ``labels``."""

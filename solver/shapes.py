@@ -21,6 +21,46 @@ from scipy.spatial import cKDTree
 from solver.problem import Circle, Plane, Problem
 from solver.result import CLOSURE, INNER, OUTER, WETTED
 
+MERGE_TOLERANCE = 1e-9
+"""Vertices of two pieces closer than this × the problem's scale are one vertex (pieces share exact copies of
+their seam points; round-off only)."""
+SEGMENT_SLACK = 1e-9
+"""A length that is a whole number of edges up to round-off gets that many segments, not one more."""
+MIN_CIRCLE_SEGMENTS = 8
+"""A pinning circle gets at least this many segments, however coarse the edge: fewer would make the polygon's
+area and perimeter too far from the circle's (8 segments: 10 % area) for the first level to be a shape."""
+MIN_FACE_EDGE_SEGMENTS = 2
+"""A box face's side is split in at least this many segments (one would leave no interior vertex)."""
+TRIANGLE_MIN_ANGLE_DEG = 28
+"""``triangle``'s quality bound for face meshes (its ``q``; below ~33° it always terminates): well-shaped
+starting triangles keep the first level from remeshing at once."""
+TRIANGLE_AREA_FACTOR = 0.45
+"""Largest triangle area of a face mesh, × edge²: an equilateral triangle of side ``edge`` has 0.433 edge², so
+the mesh's mean edge comes out near ``edge``."""
+OUTSIDE_SEED_FRACTION = 0.999
+"""The region seed of a face's free part sits this far (× half side) towards a corner: inside the square,
+outside every ring (rings keep ``edge_margin`` from the edges)."""
+DEFAULT_EDGE_FRACTION = 0.1
+"""Edge of :func:`box_rings` when none is given, × the box side."""
+INSET_FRACTION = 0.5
+"""The inset box of :func:`box_rings` sits half-way between the box face and the widest tunnel's reach:
+room for the tunnels on either side."""
+CORNER_POWER = 4.0
+"""Exponent of the superellipsoid ``Σ|x|^p = h^p`` the box starts are rounded onto (p = 2 a sphere, p → ∞ the
+box): 4 rounds corners and edges while leaving the face centres, where the rings are, nearly flat."""
+DROP_SQUASH = (1.3, 1.0, 0.8)
+"""Axis factors of :func:`free_drop`'s start: a squashed sphere, so that the solver has work to do."""
+DROP_SUBDIVISION_MARGIN = 1.1
+"""Icosphere subdivisions of :func:`free_drop`: enough for edges of ``edge`` on a sphere 1.1 × the drop radius."""
+P_TRACE_RADIUS = 0.245
+"""Radius (× cell side) of the Schwarz P surface's trace on a cell face, the tunnel radius of its start."""
+P_PROJECTION_STEPS = 30
+"""Newton steps of :func:`_onto_p_level_set` onto the level set (quadratic: round-off in a handful)."""
+P_REPROJECTION_STEPS = 3
+"""Newton steps after each averaging pass (the vertices moved only a little off the level set)."""
+P_SMOOTHING_PASSES = 200
+"""Averaging passes of :func:`schwarz_p_cell`'s start (an even mesh on the level set)."""
+
 
 @dataclass
 class _Piece:
@@ -89,7 +129,7 @@ def _merge(pieces: Sequence[_Piece], tolerance: float) -> tuple[np.ndarray, ...]
 
 
 def _problem(pieces, circles, planes=(), volume=None, name="problem", scale=1.0) -> Problem:
-    V, F, label, fixed, circle, angle, plane = _merge(pieces, 1e-9 * scale)
+    V, F, label, fixed, circle, angle, plane = _merge(pieces, MERGE_TOLERANCE * scale)
     for i in np.flatnonzero(circle >= 0):
         V[i] = circles[circle[i]].point(angle[i])
     problem = Problem(vertices=V, faces=F, face_labels=label, fixed=fixed, vertex_circle=circle, vertex_angle=angle,
@@ -99,7 +139,7 @@ def _problem(pieces, circles, planes=(), volume=None, name="problem", scale=1.0)
 
 
 def _segments(length: float, edge: float, minimum: int = 1) -> int:
-    return max(minimum, int(math.ceil(length / edge - 1e-9)))
+    return max(minimum, int(math.ceil(length / edge - SEGMENT_SLACK)))
 
 
 def _tube(c_start: Circle, c_end: Circle, index_start: int, index_end: int, n_around: int, n_along: int,
@@ -153,7 +193,7 @@ def _fan(circle: Circle, index: int, n_around: int, label: int, normal_sign: flo
 def catenoid(radius: float = 1.0, height: float = 1.0, edge: float = 0.2) -> Problem:
     """Soap film between two coaxial circles ``height`` apart (no volume constraint), started as a cylinder."""
     circles = (Circle.make((0, 0, -height / 2), (0, 0, 1), radius), Circle.make((0, 0, height / 2), (0, 0, 1), radius))
-    n_around = _segments(2 * np.pi * radius, edge, 8)
+    n_around = _segments(2 * np.pi * radius, edge, MIN_CIRCLE_SEGMENTS)
     tube = _tube(circles[0], circles[1], 0, 1, n_around, _segments(height, edge), OUTER, outward=True)
     return _problem([tube], circles, name=f"catenoid h={height:g}", scale=radius)
 
@@ -161,7 +201,7 @@ def catenoid(radius: float = 1.0, height: float = 1.0, edge: float = 0.2) -> Pro
 def liquid_bridge(radius: float, length: float, volume: float, edge: float) -> Problem:
     """Liquid bridge pinned on two coaxial circles, closed by virtual discs, at ``volume``."""
     circles = (Circle.make((0, 0, -length / 2), (0, 0, 1), radius), Circle.make((0, 0, length / 2), (0, 0, 1), radius))
-    n_around = _segments(2 * np.pi * radius, edge, 8)
+    n_around = _segments(2 * np.pi * radius, edge, MIN_CIRCLE_SEGMENTS)
     pieces = [_tube(circles[0], circles[1], 0, 1, n_around, _segments(length, edge), OUTER, outward=True),
               _fan(circles[0], 0, n_around, CLOSURE, -1.0), _fan(circles[1], 1, n_around, CLOSURE, +1.0)]
     return _problem(pieces, circles, volume=volume, name=f"bridge L={length:g} V={volume:g}", scale=radius)
@@ -172,9 +212,9 @@ def free_drop(volume: float, edge: float) -> Problem:
     import trimesh
 
     radius = (3 * volume / (4 * np.pi)) ** (1 / 3)
-    subdivisions = max(1, int(round(math.log2(max(1.0, 1.1 * radius / edge)))))
+    subdivisions = max(1, int(round(math.log2(max(1.0, DROP_SUBDIVISION_MARGIN * radius / edge)))))
     sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
-    V = np.asarray(sphere.vertices) * np.array([1.3, 1.0, 0.8])
+    V = np.asarray(sphere.vertices) * np.array(DROP_SQUASH)
     return _problem([_piece(V, np.asarray(sphere.faces), OUTER)], (), volume=volume, name=f"drop V={volume:g}",
                     scale=radius)
 
@@ -246,16 +286,12 @@ def _square_face(half: float, axis: int, sign: int, rings: Sequence[tuple[BoxRin
         holes.append(c2)
         if out_index is not None:
             regions.append([c2[0] + 0.5 * (ring.r_in + ring.r_out), c2[1], WETTED, 0])
-    outside = None
-    for trial in [(-half * 0.999, -half * 0.999 + 1e-3 * half)] + [tuple(p) for p in corners2 * 0.98]:
-        outside = trial
-        break
-    regions.append([outside[0], outside[1], outer_label, 0])
+    regions.append([-half * OUTSIDE_SEED_FRACTION, -half * OUTSIDE_SEED_FRACTION, outer_label, 0])
     data = {"vertices": np.array(points), "segments": np.array(segments), "regions": np.array(regions)}
     if holes:
         data["holes"] = np.array(holes)
-    max_area = 0.45 * edge * edge
-    mesh = triangle.triangulate(data, f"pq28Aa{max_area:.10f}Y")
+    max_area = TRIANGLE_AREA_FACTOR * edge * edge
+    mesh = triangle.triangulate(data, f"pq{TRIANGLE_MIN_ANGLE_DEG}Aa{max_area:.10f}Y")
     P2 = mesh["vertices"]
     T = mesh["triangles"]
     attr = mesh["triangle_attributes"][:, 0].astype(int)
@@ -290,11 +326,11 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
     inset box), closed by virtual discs so that the volume on its inner side can be constrained.
     """
     half = size / 2.0
-    edge = edge or size / 10.0
+    edge = edge or DEFAULT_EDGE_FRACTION * size
     reach = max(max(abs(np.asarray(r.center) @ _face_frame(*k)[1]), abs(np.asarray(r.center) @ _face_frame(*k)[2]))
                 + r.r_in for k, idx in _group_by_face(rings).items() for r in (rings[i] for i in idx))
     if inset is None:
-        inset = 0.5 * (half - reach)
+        inset = INSET_FRACTION * (half - reach)
     if not 0 < inset < half - reach:
         raise ValueError(f"inset: must be in (0, {half - reach:g}) so the tunnels fit in the inset box")
     inner_half = half - inset
@@ -302,7 +338,7 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
     phase: dict[int, tuple[int, float, tuple]] = {}
     ring_circles = []
     for ring in rings:
-        count = _segments(2 * np.pi * ring.r_in, edge, 8)
+        count = _segments(2 * np.pi * ring.r_in, edge, MIN_CIRCLE_SEGMENTS)
         face_circle = Circle.make(ring.center, ring.normal, ring.r_in, e1=ring.u_axis)
         depth_center = np.asarray(ring.center) - inset * np.asarray(ring.normal)
         deep_circle = Circle.make(depth_center, ring.normal, ring.r_in, e1=ring.u_axis)
@@ -317,12 +353,12 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
             out_circle = Circle.make(ring.center, ring.normal, ring.r_out, e1=ring.u_axis)
             i_out = len(circles)
             circles.append(out_circle)
-            phase[i_out] = (_segments(2 * np.pi * ring.r_out, edge, 8), 0.0, out_circle.e1)
+            phase[i_out] = (_segments(2 * np.pi * ring.r_out, edge, MIN_CIRCLE_SEGMENTS), 0.0, out_circle.e1)
         ring_circles.append((i_face, i_deep, i_out, count))
     groups = _group_by_face(rings)
     pieces: list[_Piece] = []
-    n_edge_outer = _segments(size, edge, 2)
-    n_edge_inner = _segments(2 * inner_half, edge, 2)
+    n_edge_outer = _segments(size, edge, MIN_FACE_EDGE_SEGMENTS)
+    n_edge_inner = _segments(2 * inner_half, edge, MIN_FACE_EDGE_SEGMENTS)
     inner_label = INNER if model == "shell" else OUTER
     for axis in range(3):
         for sign in (1, -1):
@@ -362,7 +398,8 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
     return replace(problem, vertices=vertices, vertex_circle=circle, fixed=fixed)
 
 
-def _round_box_corners(V: np.ndarray, fixed: np.ndarray, half_sizes: tuple[float, ...], power: float = 4.0) -> np.ndarray:
+def _round_box_corners(V: np.ndarray, fixed: np.ndarray, half_sizes: tuple[float, ...],
+                       power: float = CORNER_POWER) -> np.ndarray:
     """Pull free vertices on a box surface onto the inscribed superellipsoid ``Σ|x|^p = h^p``.
 
     A box's corners and edges would have to travel far along their normals, and the vertices there
@@ -370,12 +407,12 @@ def _round_box_corners(V: np.ndarray, fixed: np.ndarray, half_sizes: tuple[float
     V = V.copy()
     norm = np.sum(np.abs(V) ** power, axis=1) ** (1.0 / power)
     for half in half_sizes:
-        on_box = ~fixed & np.isclose(np.abs(V).max(axis=1), half, rtol=0, atol=1e-9 * half)
+        on_box = ~fixed & np.isclose(np.abs(V).max(axis=1), half, rtol=0, atol=MERGE_TOLERANCE * half)
         V[on_box] *= (half / norm[on_box])[:, None]
     return V
 
 
-def _onto_p_level_set(V: np.ndarray, movable: np.ndarray, size: float, steps: int = 30) -> np.ndarray:
+def _onto_p_level_set(V: np.ndarray, movable: np.ndarray, size: float, steps: int = P_PROJECTION_STEPS) -> np.ndarray:
     """Project ``V[movable]`` onto ``cos 2πx/a + cos 2πy/a + cos 2πz/a = 0`` (Newton along the gradient).
 
     On a cell face the gradient has no normal component, so sliding vertices stay in their planes."""
@@ -390,7 +427,7 @@ def _onto_p_level_set(V: np.ndarray, movable: np.ndarray, size: float, steps: in
 
 
 def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = None,
-                   smoothing_passes: int = 200) -> Problem:
+                   smoothing_passes: int = P_SMOOTHING_PASSES) -> Problem:
     """One cubic cell of the Schwarz P surface: a tube junction whose six boundary loops slide on the
     cell faces (90° contact), closed by virtual caps, with the labyrinth volume ``size³/2``.
 
@@ -402,13 +439,13 @@ def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = 
     from solver.newton import tangential_smoothing
 
     half = size / 2
-    radius = radius or 0.245 * size
+    radius = radius or P_TRACE_RADIUS * size
     rings = []
     for axis in range(3):
         for sign in (1, -1):
             n, u, _ = _face_frame(axis, sign)
             rings.append(BoxRing(tuple(n * half), tuple(n), tuple(u), radius))
-    sheet = box_rings(size, rings, model="sheet", edge=edge, inset=0.5 * (half - radius))
+    sheet = box_rings(size, rings, model="sheet", edge=edge, inset=INSET_FRACTION * (half - radius))
     planes = []
     plane_of = np.full(len(sheet.vertices), -1)
     for axis in range(3):
@@ -419,7 +456,7 @@ def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = 
     circle = sheet.vertex_circle.copy()
     for index, plane in enumerate(planes):
         n = np.asarray(plane.normal)
-        on_plane = np.abs(sheet.vertices @ n - half) < 1e-9 * size
+        on_plane = np.abs(sheet.vertices @ n - half) < MERGE_TOLERANCE * size
         # loop vertices (on the circle) slide; the cap centres stay fixed in the plane
         loop = on_plane & (sheet.vertex_circle >= 0)
         plane_of[loop] = index
@@ -430,5 +467,57 @@ def schwarz_p_cell(size: float = 1.0, edge: float = 0.1, radius: float | None = 
     movable = ~fixed
     V = _onto_p_level_set(problem.vertices, movable, size)
     for _ in range(smoothing_passes):
-        V = _onto_p_level_set(tangential_smoothing(problem, V), movable, size, steps=3)
+        V = _onto_p_level_set(tangential_smoothing(problem, V), movable, size, steps=P_REPROJECTION_STEPS)
     return problem.with_vertices(V)
+
+
+# --- moving the pinning circles of a solved mesh (continuation in the ring radius) ------------------------
+
+COPLANAR_TOLERANCE = 1e-9
+"""Two circles are concentric and coplanar (the rims of one annulus) when their centres and planes agree to
+this × the mesh's largest coordinate; a fixed vertex lies in their annulus when it is this close to the plane."""
+
+
+def _annuli(circles: Sequence[Circle], scale: float) -> list[tuple[int, int]]:
+    """Pairs (inner, outer) of concentric coplanar circles: the rims of a wetted annulus."""
+    pairs = []
+    for i, a in enumerate(circles):
+        for j, b in enumerate(circles):
+            same_centre = np.linalg.norm(np.subtract(a.center, b.center)) <= COPLANAR_TOLERANCE * scale
+            parallel = abs(abs(float(np.dot(a.normal, b.normal))) - 1.0) <= COPLANAR_TOLERANCE
+            if i != j and same_centre and parallel and a.radius < b.radius:
+                pairs.append((i, j))
+    return pairs
+
+
+def with_circle_radii(problem: Problem, radii: Sequence[float]) -> Problem:
+    """The same mesh with circle ``c`` of radius ``radii[c]``: pinned vertices go onto their new circle at their
+    angle, fixed vertices of an annulus between two concentric circles move radially so that they keep their
+    place between the two rims, every other vertex stays (the solver then relaxes the free ones)::
+
+        >>> p = catenoid(radius=1.0, height=1.0, edge=0.3)
+        >>> q = with_circle_radii(p, [1.1, 1.1])
+        >>> round(float(np.linalg.norm(q.vertices[q.vertex_circle == 0][0, :2])), 6)
+        1.1
+    """
+    if len(radii) != len(problem.circles) or any(not r > 0 for r in radii):
+        raise ValueError(f"radii: one positive radius per circle ({len(problem.circles)}), got {list(radii)}")
+    V = problem.vertices.copy()
+    scale = max(1.0, float(np.abs(V).max())) if len(V) else 1.0
+    new = tuple(replace(c, radius=float(r)) for c, r in zip(problem.circles, radii))
+    loose = np.flatnonzero(problem.fixed & (problem.vertex_circle < 0))
+    for i, j in _annuli(problem.circles, scale):
+        a, b = problem.circles[i], problem.circles[j]
+        centre, normal = np.asarray(a.center), np.asarray(a.normal)
+        offset = problem.vertices[loose] - centre
+        along = offset @ normal
+        radial = offset - np.outer(along, normal)
+        rho = np.linalg.norm(radial, axis=1)
+        inside = (np.abs(along) <= COPLANAR_TOLERANCE * scale) & (rho > a.radius) & (rho < b.radius)
+        t = (rho[inside] - a.radius) / (b.radius - a.radius)
+        rho_new = new[i].radius + t * (new[j].radius - new[i].radius)
+        V[loose[inside]] = centre + radial[inside] * (rho_new / rho[inside])[:, None]
+    for c, circle in enumerate(new):
+        ids = np.flatnonzero(problem.vertex_circle == c)
+        V[ids] = circle.point(problem.vertex_angle[ids])
+    return replace(problem, vertices=V, circles=new)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -97,9 +97,40 @@ def _away_from_rings(problem: Problem, V: np.ndarray, margin: float) -> np.ndarr
     return distance > margin
 
 
-def _solve_one_level(start: Problem, level: int, settings: SolverSettings, report: Callable[[dict], None],
+FIRST_LEVEL_STARTS = ("remeshed", "plain")
+"""The ways the first level is tried, in order, until one reaches an equilibrium whose walls do not cross:
+``remeshed`` (:func:`solver.adapt.solve_level_adaptive`: remeshed whenever its triangles degenerate or stretch)
+and ``plain`` (:func:`solver.newton.solve_level` alone: vertex averaging and flips, no remeshing). Neither
+decides every brick alone (measured, 80 mm bricks at the first level): six rings 16/21 at 60 ml end with the
+walls crossed (−1.8 mm) plain and converge remeshed; the issue-13 brick (rings 23.3/27.2 … 21.6/29.7,
+63.8 ml) ends remeshed on an unstable equilibrium 50 mm² above the stable one (or pinches off after 12 remeshes,
+in another frame) and converges plain in 33 iterations to the stable one in every frame tried."""
+FIRST_LEVEL_REMESHES = 3
+"""Remeshes the ``remeshed`` first-level start may spend (``solver.adapt.MAX_REMESHES`` elsewhere). Measured on
+80 mm bricks whose first level converges: 0-2 remeshes (reference 0, six 16/21 1, two rings on a face 1, a bare
+face 2, four 30/35 rings 1). A surface that still degenerates after three is pinching off (a fold) or being
+driven through the other surface; the next start is tried instead, so a refusal stays within seconds."""
+
+
+def _walls_cross(problem: Problem, V: np.ndarray) -> float | None:
+    """The signed minimum wall (mm) when the inner and outer surfaces cross, else None (also for problems
+    without both surfaces)."""
+    thickness = wall_thickness(problem, V)
+    if thickness is None:
+        return None
+    inner = np.unique(problem.faces[problem.face_labels == INNER])
+    minimum = float(np.nanmin(thickness[inner])) if len(inner) else math.inf
+    return minimum if minimum < 0 else None
+
+
+def _crossing_reason(volume: float | None, minimum: float) -> str:
+    at = f" at V = {volume:.6g} mm³" if volume is not None else ""
+    return f"walls cross{at} (minimum wall {minimum:.2f} mm): the inner and outer surfaces intersect"
+
+
+def _solve_one_level(start: Problem, settings: SolverSettings, report: Callable[[dict], None],
                      should_stop: Callable[[], bool] | None, min_angle_deg: float) -> tuple[Problem, LevelResult, float, int]:
-    """Solve one level from ``start``: ``(problem at the solution, level result, seconds, iterations)``.
+    """Solve one refined level from ``start``: ``(problem at the solution, level result, seconds, iterations)``.
 
     solver.adapt remeshes a level whose mesh degenerates or stretches, then continues it; a refined level
     keeps its parent's connectivity (no flips) unless it has to be remeshed, and is first tried without
@@ -107,10 +138,9 @@ def _solve_one_level(start: Problem, level: int, settings: SolverSettings, repor
     averaging. The seconds and iterations count both attempts; the level result's own only the last."""
     current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
                                                  should_stop=should_stop, min_angle_deg=min_angle_deg,
-                                                 flips=level == 0, smoothing_iterations=None if level == 0
-                                                 else REFINED_SMOOTHING_ITERATIONS)
+                                                 flips=False, smoothing_iterations=REFINED_SMOOTHING_ITERATIONS)
     seconds, iterations = level_result.seconds, 0
-    if not level_result.converged and level and REFINED_SMOOTHING_ITERATIONS < SMOOTHING_ITERATIONS:
+    if not level_result.converged and REFINED_SMOOTHING_ITERATIONS < SMOOTHING_ITERATIONS:
         # the fast path (no averaging) failed: the same level again from its refined start, averaged
         iterations += level_result.iterations
         current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations,
@@ -118,6 +148,52 @@ def _solve_one_level(start: Problem, level: int, settings: SolverSettings, repor
                                                      min_angle_deg=min_angle_deg, flips=False)
         seconds += level_result.seconds
     return current, level_result, seconds, iterations + level_result.iterations
+
+
+def _solve_first_level(start: Problem, settings: SolverSettings, report: Callable[[dict], None],
+                       should_stop: Callable[[], bool] | None, min_angle_deg: float):
+    """The first level from ``start``, trying :data:`FIRST_LEVEL_STARTS` in order until one converges to a
+    stable equilibrium (:func:`solver.newton.stability` not False) whose walls do not cross.
+
+    Returns ``(problem, level result, seconds, iterations, start name, stable)``. When every start reaches an
+    equilibrium but none a stable one, the first equilibrium is returned (``stable`` False). When none
+    reaches a valid equilibrium, the level result is not converged and its reason lists what each start ran
+    into ("remeshed start: mesh degenerated …; plain start: walls cross at V = …"); the problem is the last
+    start's."""
+    seconds, iterations, failures, unstable = 0.0, 0, [], None
+    for name in FIRST_LEVEL_STARTS:
+        remeshes = FIRST_LEVEL_REMESHES if name == "remeshed" else 0
+        current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
+                                                     should_stop=should_stop, min_angle_deg=min_angle_deg,
+                                                     flips=True, max_remeshes=remeshes)
+        seconds += level_result.seconds
+        iterations += level_result.iterations
+        if not level_result.converged:
+            failures.append((name, level_result.reason))
+            continue
+        crossing = _walls_cross(current, current.vertices)
+        if crossing is not None:
+            failures.append((name, _crossing_reason(start.volume, crossing)))
+            continue
+        stable = stability(current, current.vertices, level_result.multiplier)
+        if stable is not False:
+            return current, level_result, seconds, iterations, name, stable
+        unstable = unstable or (current, level_result, name)
+        failures.append((name, "an unstable equilibrium"))
+    if unstable is not None:
+        current, level_result, name = unstable
+        return current, level_result, seconds, iterations, name, False
+    return (current, replace(level_result, converged=False, reason=_failures_reason(failures)), seconds, iterations,
+            name, None)
+
+
+def _failures_reason(failures: list[tuple[str, str]]) -> str:
+    """One reason for the starts that failed: ``"every start (remeshed, plain): <reason>"`` when they failed
+    alike, else ``"remeshed start: <reason>; plain start: <reason>"``."""
+    reasons = [reason for _, reason in failures]
+    if len(set(reasons)) == 1:
+        return f"every start ({', '.join(name for name, _ in failures)}): {reasons[0]}"
+    return "; ".join(f"{name} start: {reason}" for name, reason in failures)
 
 
 def _enough_levels(areas: list[float], level: int, levels: int, faces: int, tolerance: float) -> bool:
@@ -168,7 +244,9 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
 
     When the estimated error of the extrapolated area still exceeds ``settings.tolerance`` after
     ``levels`` levels, up to :data:`EXTRA_LEVELS` more are added (within :data:`MAX_FACES`).
-    ``converged`` holds only when every level reached equilibrium and the estimate is within the tolerance.
+    ``converged`` holds only when every level reached equilibrium, the estimate is within the tolerance and
+    the inner and outer surfaces (when the problem has both) do not cross. The first level tries each of
+    :data:`FIRST_LEVEL_STARTS`; ``levels[0]["start"]`` names the one kept.
     """
     settings = settings or SolverSettings()
     levels = levels or settings.levels
@@ -187,19 +265,22 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
             if progress is not None:
                 progress("iteration", {"level": level, "levels": levels, **record})
 
-        current, level_result, seconds, spent = _solve_one_level(current, level, settings, report, should_stop,
-                                                                 min_angle_deg)
+        if level:
+            current, level_result, seconds, spent = _solve_one_level(current, settings, report, should_stop,
+                                                                     min_angle_deg)
+            start_name = "refined"
+        else:
+            current, level_result, seconds, spent, start_name, stable = _solve_first_level(
+                current, settings, report, should_stop, min_angle_deg)
         iterations += spent
         area_now = geo.area(current.vertices, current.faces, current.tension)
         areas.append(area_now)
         multipliers.append(level_result.multiplier)
         records.append({"level": level, "vertices": len(current.vertices), "faces": len(current.faces),
                         "area": area_now, "multiplier": level_result.multiplier, "iterations": level_result.iterations,
-                        "converged": level_result.converged, "seconds": seconds})
+                        "converged": level_result.converged, "start": start_name, "seconds": seconds})
         if progress is not None:
             progress("level", records[-1])
-        if level == 0 and level_result.converged:
-            stable = stability(current, current.vertices, level_result.multiplier)
         if not level_result.converged:
             break
         level += 1
@@ -210,6 +291,9 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
     multiplier_best, _ = extrapolate(multipliers)
     converged, reason = _verdict(level_result, areas, area_best, area_error, settings.tolerance)
     measures = _surface_measures(current)
+    thickness_min = measures["extras"].get("thickness_min")
+    if converged and thickness_min is not None and thickness_min < 0:  # an equilibrium, but not a shell
+        converged, reason = False, f"level {len(areas) - 1}: {_crossing_reason(problem.volume, thickness_min)}"
     free_area = measures["free_area"]
     scale = area_best / areas[-1] if areas[-1] else 1.0
     V, F = current.vertices, current.faces
@@ -342,3 +426,47 @@ def uniform_volume(problem: Problem, *, closing: float, closing_state: tuple[np.
             d = a + golden * (b - a)
     best = min(cache, key=lambda v: cache[v][0])
     return best, cache[best][1]
+
+
+CONTINUATION_SMOOTHING_ITERATIONS = 5
+"""Averaging iterations at the start of each :func:`continue_radii` step: the mesh was relaxed at the last step
+and only the triangles at the moved rims need it again; the default (:data:`SMOOTHING_ITERATIONS`, until the
+averaging stops moving) costs a second per coarse step."""
+
+
+def continue_radii(problem: Problem, radii: Sequence[float], steps: int, settings: SolverSettings | None = None, *,
+                   should_stop: Callable[[], bool] | None = None,
+                   min_angle_deg: float = 0.5) -> tuple[Problem, LevelResult]:
+    """Continuation in the circle radii on one (coarse) mesh: the first level of ``problem`` (every start of
+    :data:`FIRST_LEVEL_STARTS`), then its circles stepped linearly to ``radii`` in ``steps`` steps, each step a
+    plain level from the last equilibrium (:func:`solver.shapes.with_circle_radii` moves the pinned and wetted
+    vertices). Returns the problem at the last equilibrium reached (at ``radii`` when every step converged) and
+    that level's result; a failed step is not converged, its reason naming the step and the radii::
+
+        >>> wide = shapes.catenoid(radius=1.2, height=1.0, edge=0.3)                      # doctest: +SKIP
+        >>> problem, level = continue_radii(wide, [1.0, 1.0], steps=4)                     # doctest: +SKIP
+    """
+    from solver.shapes import with_circle_radii
+
+    settings = settings or SolverSettings()
+    current, level, *_ = _solve_first_level(problem, settings, lambda record: None, should_stop, min_angle_deg)
+    if not level.converged:
+        return current, replace(level, reason=f"the widened start: {level.reason}")
+    start = [circle.radius for circle in problem.circles]
+    for k in range(1, steps + 1):
+        step = [r0 + k / steps * (r1 - r0) for r0, r1 in zip(start, radii)]
+        moved, trial = solve_level_adaptive(with_circle_radii(current, step), max_iterations=settings.max_iterations,
+                                            should_stop=should_stop, min_angle_deg=min_angle_deg, flips=True,
+                                            max_remeshes=0, smoothing_iterations=CONTINUATION_SMOOTHING_ITERATIONS)
+        crossing = _walls_cross(moved, moved.vertices) if trial.converged else None
+        if not trial.converged or crossing is not None:
+            why = trial.reason if crossing is None else _crossing_reason(problem.volume, crossing)
+            return current, replace(trial, converged=False,
+                                    reason=f"radius continuation step {k}/{steps} (radii {_radii_text(step)}): {why}")
+        current, level = moved, trial
+    return current, level
+
+
+def _radii_text(radii: Sequence[float]) -> str:
+    """The range of a step's radii, for a reason: ``"15.5-20.5"``."""
+    return f"{min(radii):.4g}-{max(radii):.4g}"

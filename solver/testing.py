@@ -36,8 +36,8 @@ from solver.richardson import extrapolate
 from solver.settings import SolverSettings
 from solver.solve import solve
 
-__all__ = ["BRIDGE_AREA", "BRIDGE_DP", "CATENOID_H1_AREA", "EVOLVER_BRICK_SCHEDULE", "EVOLVER_TIMEOUT_S",
-           "evolver_levels", "extrapolate_levels", "hausdorff", "rel", "solve_both"]
+__all__ = ["BRIDGE_AREA", "BRIDGE_DP", "CATENOID_H1_AREA", "EVOLVER_BRICK_SCHEDULE", "EVOLVER_CAMPAIGN_SCHEDULE",
+           "EVOLVER_TIMEOUT_S", "evolver_levels", "extrapolate_levels", "hausdorff", "rel", "solve_both"]
 
 CATENOID_H1_AREA = 5.991797
 """Area of the catenoid between unit rings at height h = 1 (``reference/benchmarks.md``, γ = 1)."""
@@ -55,6 +55,12 @@ above the minimum area), tiny edges (< 0.8 mm at level 0, halved per level) dele
 Δp 2e-4 / 4e-5 / 2e-5 relative from the second at levels 0 / 1 / 2), every Newton loop run until Δp changes
 by less than 1e-8 relative. Every level converges, so a timing is that of a converged answer. About 35 s of
 CPU on the reference brick."""
+EVOLVER_CAMPAIGN_SCHEDULE: Mapping[str, Any] = MappingProxyType(dict(EVOLVER_BRICK_SCHEDULE, coarse_iterations=300,
+                                                                      cycles=1))
+"""The brick schedule made cheaper for the random campaign at two levels (``tests/test_solver_campaign.py``): 300
+coarse conjugate-gradient steps instead of 1000 and one relaxation cycle. Measured on a random brick (levels 0-1):
+the extrapolated area moves by 8e-6 and H by 5e-6 relative from the full schedule (100 steps: 7e-6 / 3e-5), at
+a third of the time (~10 s of CPU instead of ~30)."""
 EVOLVER_TIMEOUT_S = 900.0
 """Wall-time limit of one Evolver run in the tests (the reference brick at three levels takes ~35 s)."""
 

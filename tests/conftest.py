@@ -30,6 +30,15 @@ r_out = 25.0
 """
 
 
+@pytest.fixture(autouse=True)
+def _private_compute(monkeypatch, tmp_path_factory):
+    """Every test gets its own empty result cache (never the user's ~/.cache/liquifab, never another test's) and
+    solves in its own process (the suite already runs on every core; stand-in solves patched into a module must
+    run where they were patched). tests/test_compute.py starts real clusters itself."""
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path_factory.mktemp("liquifab-cache")))
+    monkeypatch.setenv("LIQUIFAB_SCHEDULER", "serial")
+
+
 @pytest.fixture
 def examples() -> Path:
     return EXAMPLES

@@ -90,7 +90,8 @@ def test_check_all_lists_every_problem(tmp_path):
     result = invoke("check", bad, "--all")
     assert result.exit_code == 1
     lines = result.stderr.splitlines()
-    assert lines == [f"error: {bad}: junk: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)",
+    allowed = "brick, bricks, solver, printer, fixator, rig, assembly, compute"
+    assert lines == [f"error: {bad}: junk: unknown key (allowed: {allowed})",
                      f"error: {bad}: brick.size: Input should be greater than 0"]
     assert len(invoke("check", bad).stderr.splitlines()) == 1
 

@@ -109,9 +109,10 @@ PROJECT_RULES = [
     (REFERENCE_TOML.replace("[brick]\n", "[brick]\ncolour = 1\n"),
      "brick.colour: unknown key (allowed: edge_margin, model, name, position, rings, size, volume)"),
     (REFERENCE_TOML + "colour = 1\n", "brick.rings[0].colour: unknown key (allowed: center, face, r, r_in, r_out)"),
-    ("extras = 1\n" + REFERENCE_TOML, "extras: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)"),
+    ("extras = 1\n" + REFERENCE_TOML,
+     "extras: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly, compute)"),
     ('"odd key" = 1\n' + REFERENCE_TOML,
-     '"odd key": unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)'),
+     '"odd key": unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly, compute)'),
     (REFERENCE_TOML + "[[bricks]]\n", "bricks: give either one [brick] table or several [[bricks]], not both"),
     ("brick = 5\n", "brick: must be a table (got an integer)"),
     ("bricks = 5\n", "bricks: must be an array of tables ([[bricks]]) with at least one brick"),
@@ -150,8 +151,9 @@ PROJECT_RULES = [
     (REFERENCE_TOML + "[solver]\nlevels = 2\n", "solver.levels: applies to generic solver problems (solver.solve), not to "
                                                 "bricks: a brick's levels run from its coarse edge down to edge_length_mm, "
                                                 "halving (set edge_length_mm)"),
-    (REFERENCE_TOML + "[solver]\nspeed = 1\n", "solver.speed: unknown key (allowed: edge_length_mm, levels, max_iterations, "
-     "tolerance, volume_tolerance)"),
+    (REFERENCE_TOML + "[solver]\nspeed = 1\n", "solver.speed: unknown key (allowed: bath_density_kg_m3, "
+     "density_mismatch_kg_m3, edge_length_mm, gravity_direction, interfacial_tension_mN_m, levels, "
+     "liquid_density_kg_m3, max_iterations, tolerance, volume_tolerance)"),
     ("solver = 3\n" + REFERENCE_TOML, "solver: must be a table (got an integer)"),
     ("[brick\n", "line 1, column 7: TOML syntax error: Expected ']' at the end of a table declaration"),
     ("a = [1,", "end of file: TOML syntax error: Invalid value"),
@@ -182,7 +184,7 @@ def test_all_problems_are_collected_and_str_names_the_file():
         loads_project(text, source="proj.toml")
     error = info.value
     assert error.messages == [
-        "junk: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly)",
+        "junk: unknown key (allowed: brick, bricks, solver, printer, fixator, rig, assembly, compute)",
         "bricks[0].size: Input should be greater than 0",
     ]
     assert str(error).startswith("proj.toml: junk: unknown key")

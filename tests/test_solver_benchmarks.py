@@ -168,3 +168,35 @@ def test_schwarz_p_cell_starts_on_the_level_set():
     from solver import geometry as geo
 
     assert _rel(geo.area(V, problem.faces, problem.tension), SCHWARZ_P_AREA) <= 0.02
+
+
+PLATEAU_RAYLEIGH_LENGTH = 7.0
+"""A cylindrical bridge R = 1 longer than 2πR ≈ 6.28 is unstable at fixed volume (Plateau–Rayleigh, the table's
+"Stability limits"); L = 2 is stable."""
+
+
+@pytest.mark.parametrize(("length", "stable"), [(2.0, True), (PLATEAU_RAYLEIGH_LENGTH, False)])
+def test_stability_inertia_test_agrees_with_the_dense_eigenproblem(length, stable):
+    """:func:`solver.newton.stability` decides by the inertia of one sparse factorisation; the dense eigenvalue
+    test (:func:`solver.newton.stability_dense`) and Plateau–Rayleigh must agree with it."""
+    from solver.newton import solve_level, stability, stability_dense
+
+    problem = shapes.liquid_bridge(radius=1.0, length=length, volume=math.pi * length, edge=0.3)
+    level = solve_level(problem)
+    assert level.converged, level.reason
+    assert stability(problem, level.vertices, level.multiplier) is stable
+    assert stability_dense(problem, level.vertices, level.multiplier) is stable
+
+
+def test_newton_steps_do_not_depend_on_the_factorisation(monkeypatch):
+    """qdldl's LDLᵀ refactorisation (the default) and SuperLU (without qdldl) give the same level to round-off."""
+    from solver import newton
+
+    problem = shapes.liquid_bridge(radius=1.0, length=2.0, volume=1.2 * 2 * math.pi, edge=0.25)
+    fast = newton.solve_level(problem)
+    monkeypatch.setattr(newton, "qdldl", None)
+    plain = newton.solve_level(problem)
+    assert fast.converged and plain.converged
+    assert fast.iterations == plain.iterations
+    assert np.abs(fast.vertices - plain.vertices).max() <= 1e-12
+    assert _rel(fast.multiplier, plain.multiplier) <= 1e-12

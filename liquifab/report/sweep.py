@@ -85,31 +85,116 @@ class SweepResult:
 
 
 def run_sweep(spec, settings, parameter: str, values: list[float], *,
-              progress: Callable[[int, float, dict | None], None] | None = None, marks: bool = True) -> SweepResult:
-    """Solve ``spec`` at every value; a value without a solution is a row with ``converged = False`` and why."""
-    from liquifab.solving import SolveError, solution_summary, solve_brick
+              progress: Callable[[int, float, dict | None], None] | None = None, marks: bool = True,
+              compute=None, console=None) -> SweepResult:
+    """Solve ``spec`` at every value; a value without a solution is a row with ``converged = False`` and why.
 
-    rows = []
+    Every point (and the closing/uniform search for the marks) is a task on the compute engine (``compute``: a
+    :class:`liquifab.compute.ComputeSettings`, default the environment's), served from the result cache when it
+    was solved before; rows come back in the order of ``values``. ``progress(k, value, None)`` and
+    ``progress(k, value, row)`` are called as each point is done.
+
+        >>> coarse = SolverSettings(edge_length_mm=8.0)
+        >>> run_sweep(spec, coarse, "volume", [50000.0, 70000.0]).rows[1]["converged"]  # doctest: +SKIP
+    """
+    from liquifab.compute import Task, TaskFailure, resolve_settings, run_tasks
+    from liquifab.result_cache import json_key, open_cache, solve_key
+    from solver.settings import SolverSettings
+
+    settings = settings or SolverSettings()
+    compute = compute or resolve_settings(None)
+    cache = open_cache(compute.cache)
+    root = str(cache.root) if cache is not None else None
     specs = [spec_at(spec, parameter, v) for v in values]  # every value is checked before the first solve
-    for k, (value, one) in enumerate(zip(values, specs, strict=True)):
-        if progress:
-            progress(k, value, None)
-        row = {"parameter": parameter, "value": value}
-        try:
-            result = solve_brick(one, settings)
-        except (SolveError, ValueError) as error:
-            row.update(converged=False, reason=str(error))
-        else:
-            numbers = solution_summary(result, one)
-            row.update({key: numbers.get(key) for key in COLUMNS if key in numbers})
-            row["converged"], row["reason"] = bool(result.converged), result.reason
-        rows.append(row)
-        if progress:
-            progress(k, value, row)
-    found: dict[str, float] = {}
+    outcomes: dict[int, object] = {}
+    tasks: list[Task] = []
+    points: list[int] = []  # the point of each task (-1: the marks)
     if marks and parameter == "volume" and spec.model == "shell":
-        found = named_volumes(spec, settings)
-    return SweepResult(parameter, tuple(rows), found)
+        key = json_key("named-volumes", spec=spec.model_dump(mode="json"), settings=settings.model_dump(mode="json"))
+        found = cache.get_json(key) if cache is not None else None
+        if found is not None:
+            outcomes[-1] = found
+        else:
+            tasks.append(Task(f"liquifab-marks-{key}", "closing and uniform volumes", _marks_task,
+                              (spec, settings, root, key)))
+            points.append(-1)
+    for k, one in enumerate(specs):
+        canonical = one.canonical()[0]
+        key = solve_key(canonical, settings)
+        found = cache.get(key) if cache is not None else None
+        if found is not None:
+            outcomes[k] = found
+        else:
+            tasks.append(Task(f"liquifab-solve-{key}", f"{parameter} {values[k]:g}", _point_task,
+                              (canonical, settings, root, key)))
+            points.append(k)
+    rows: dict[int, dict] = {}
+
+    def finish(k: int, outcome) -> None:
+        outcomes[k] = outcome
+        if k >= 0:
+            rows[k] = _row(parameter, values[k], specs[k], outcome)
+            if progress:
+                progress(k, values[k], None)
+                progress(k, values[k], rows[k])
+
+    for k in sorted(i for i in outcomes if i >= 0):
+        finish(k, outcomes[k])
+    run_tasks(tasks, compute, console=console, title=f"sweep over {parameter}",
+              on_done=lambda index, outcome: finish(points[index], outcome))
+    if cache is not None:  # a remote worker may not have reached this cache
+        for index, k in enumerate(points):
+            outcome = outcomes[k]
+            if k < 0 and isinstance(outcome, dict):
+                cache.put_json(tasks[index].args[3], outcome)
+            elif k >= 0 and not isinstance(outcome, TaskFailure):
+                cache.put(tasks[index].args[3], outcome, tasks[index].args[0])
+    found_marks = outcomes.get(-1)
+    return SweepResult(parameter, tuple(rows[k] for k in range(len(specs))),
+                       found_marks if isinstance(found_marks, dict) else {})
+
+
+def _row(parameter: str, value: float, spec, outcome) -> dict:
+    """One row of the table: the solution's numbers, or ``converged = False`` and why."""
+    from liquifab.compute import TaskFailure
+    from liquifab.solving import solution_summary
+
+    row = {"parameter": parameter, "value": value}
+    if isinstance(outcome, TaskFailure):
+        row.update(converged=False, reason=outcome.message)
+        return row
+    numbers = solution_summary(outcome, spec)
+    row.update({key: numbers.get(key) for key in COLUMNS if key in numbers})
+    row["converged"], row["reason"] = bool(outcome.converged), outcome.reason
+    return row
+
+
+def _point_task(spec, settings, root, key):
+    """A sweep point (on a worker or here): the cached solve; a ValueError (no solution) is the row's reason."""
+    from liquifab.compute import TaskFailure
+    from liquifab.result_cache import solve_cached
+
+    try:
+        return solve_cached(spec, settings, root, key)
+    except ValueError as error:  # SolveError (a LiquifabError) and the solver's own ValueErrors: a row, not a crash
+        return TaskFailure("", type(error).__name__, str(error))
+
+
+def _marks_task(spec, settings, root, key) -> dict[str, float]:
+    """The marks (closing and uniform volume) through the cache at ``root``."""
+    from liquifab.result_cache import ResultCache
+
+    cache = ResultCache(Path(root)) if root else None
+    found = cache.get_json(key) if cache is not None else None
+    if found is not None:
+        return found
+    marks = named_volumes(spec, settings)
+    if cache is not None:
+        try:
+            cache.put_json(key, marks)
+        except (OSError, LiquifabError):  # a worker that cannot write the client's cache path: the client stores it
+            pass
+    return marks
 
 
 def named_volumes(spec, settings) -> dict[str, float]:

@@ -5,7 +5,8 @@ bricks (no part there), the port rings. A lone brick's fixator is written at the
 the brick's frame. An assembly writes
 
 * ``fixators/v<k>/`` — one fixator per variant, in the variant's frame (the canonical brick's): fixator.step, STL
-  and 3MF per printed part, bom.csv, bom.md, fixator.json;
+  and 3MF per printed part, bom.csv, bom.md, fixator.json, instructions.md, drawings/ (DXF and SVG per part,
+  drawings.pdf);
 * ``steps/<NN>-<brick>/placement.json`` — which variant the step uses, every part with its file and its
   ``world_transform`` (4×4, mm: part file → habitat frame), the direction it leaves in, and the step's collision
   and removal checks against the bricks cured before it;
@@ -31,7 +32,7 @@ def _build(context: Context, build, solution):
     variant = build.variant
     try:
         return fixators.build_fixator(build.spec, solution, printer, build.config, held_faces=variant.held_faces,
-                                      against_cured=variant.against_cured)
+                                      against_cured=variant.against_cured, variant=variant.name)
     except FixatorError as error:  # the solve stays written; this stage is marked FAILED
         raise _Failed(f"{build.label}{error}") from error
 

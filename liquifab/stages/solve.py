@@ -33,16 +33,63 @@ def _progress_reporter(context: Context, label: str):
     return progress, report
 
 
+def _solve_distinct(context: Context, labels: dict) -> dict:
+    """Every distinct canonical spec of the project solved once: from the result cache, else as tasks on the
+    compute engine (in this process when only one is left). ``{canonical spec: SolveResult}``."""
+    from liquifab.compute import Task, TaskFailure, engine_for, resolve_settings, run_tasks
+    from liquifab.result_cache import open_cache, solve_cached, solve_key
+
+    project = context.project
+    compute = context.compute or resolve_settings(project.compute)
+    cache = open_cache(compute.cache)
+    root = str(cache.root) if cache is not None else None
+    solved: dict = {}
+    tasks: list[Task] = []
+    for canonical, members in project.distinct_specs().items():
+        labels[canonical] = members[0].name
+        key = solve_key(canonical, project.solver)
+        found = cache.get(key) if cache is not None else None
+        if found is not None:
+            solved[canonical] = found
+            continue
+        tasks.append(Task(key=f"liquifab-solve-{key}", label=members[0].name, function=solve_cached,
+                          args=(canonical, project.solver, root, key)))
+    engine = engine_for(compute, len(tasks))
+    if context.console is not None:
+        hits = len(solved)
+        context.console.print(f"{hits + len(tasks)} distinct solve(s): {hits} from the cache"
+                              f"{f' ({cache.root})' if cache is not None and hits else ''}, {len(tasks)} to compute"
+                              f"{f' ({engine})' if tasks else ''}", highlight=False)
+    if len(tasks) == 1 and engine == "serial":  # alone, in this process: show its levels
+        progress, report = _progress_reporter(context, tasks[0].label)
+        tasks[0].local_kwargs["progress"] = report
+        with progress:
+            outcomes = run_tasks(tasks, compute, console=context.console, title="solve")
+    else:
+        outcomes = run_tasks(tasks, compute, console=context.console, title="solve")
+    for task, outcome in zip(tasks, outcomes, strict=True):
+        if isinstance(outcome, TaskFailure):
+            raise StageError(f"{outcome.label}: {outcome.message}")
+        canonical = task.args[0]
+        solved[canonical] = outcome
+        if cache is not None:
+            cache.put(task.args[3], outcome, canonical)  # a remote worker may not have reached this cache
+    return solved
+
+
 def run(context: Context) -> StageReport:
     from assembly.cache import SolutionCache
     from liquifab.solving import SolveError, cure_distance, solution_summary, solve_brick, write_solution
 
     project = context.project
     settings = project.solver
-    labels = {}
+    labels: dict = {}
+    solved = {} if context.solution_cache is not None else _solve_distinct(context, labels)
 
     def solve_one(spec):
-        name = labels.get(spec, "brick")
+        if spec in solved:
+            return solved[spec]
+        name = labels.get(spec, "brick")  # a spec the stage did not see (a later stage's): solve it here
         progress, report = _progress_reporter(context, name)
         with progress:
             try:
@@ -59,7 +106,6 @@ def run(context: Context) -> StageReport:
     failed: list[str] = []
     warnings: list[str] = []
     for brick in project.bricks:
-        labels[brick.spec.canonical()[0]] = brick.name
         result = cache.get(brick.spec)
         if not result.converged:
             failed.append(f"{brick.name}: the solve did not converge: {result.reason}")

@@ -1,0 +1,294 @@
+"""Where the heavy work runs: every distinct brick solve and every sweep point is a task on Dask.
+
+    >>> settings = resolve_settings(project.compute, scheduler=None)           # doctest: +SKIP
+    >>> outcomes = run_tasks([Task("k0", "brick A", solve_cached, (spec, solver, root, key))], settings)  # doctest: +SKIP
+
+``[compute] scheduler`` (or ``--scheduler``, or ``$LIQUIFAB_SCHEDULER``) chooses the engine:
+
+* ``"local"`` (default): a ``distributed.LocalCluster`` of processes on this machine, one thread each, as many as
+  cores (``[compute] workers``) and no more than there are tasks; a single task runs in this process (no cluster
+  start-up);
+* ``"serial"``: in this process, one task after the other;
+* ``"tcp://HOST:8786"``: a running Dask scheduler (``dask scheduler`` and ``dask worker`` processes that have
+  this version of liquifab installed).
+
+Results come back in the order the tasks were given, whatever finished first, so outputs do not depend on the
+cluster. A task that raises a :class:`bricks.LiquifabError` comes back as a :class:`TaskFailure` carrying its
+message (no Dask traceback); a worker that dies mid-task is replaced and its task run again by Dask (up to
+``distributed.scheduler.allowed-failures`` times); Ctrl-C cancels the tasks and re-raises.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from bricks.errors import LiquifabError
+
+__all__ = ["ComputeError", "ComputeSettings", "SCHEDULER_ENV", "Task", "TaskFailure", "engine_for",
+           "resolve_settings", "run_tasks"]
+
+SCHEDULER_ENV = "LIQUIFAB_SCHEDULER"
+"""Environment variable choosing the engine (``local``, ``serial`` or an address); ``--scheduler`` overrides it,
+it overrides ``[compute] scheduler``."""
+MAX_WORKERS = 1024
+"""Upper bound of ``[compute] workers`` (a sanity limit: more local processes than this is a typo)."""
+CONNECT_TIMEOUT_S = 10.0
+"""How long to wait for a remote scheduler before giving up with an error naming its address."""
+POLL_S = 0.25
+"""How often the progress display asks the scheduler what is running (a cheap call; 4 per second is smooth)."""
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                 "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+"""Local workers run without Dask's statistical profiler (it samples every stack each 10 ms, holding the GIL: a
+solve, pure Python between numpy calls, took 1.7× as long in a worker as in this process) and without the nanny's
+aggressive ``malloc_trim`` threshold (the solver allocates many short-lived arrays; measured +15 % time). For a
+remote cluster start the workers with ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``."""
+_ADDRESS = re.compile(r"^(tcp|tls|ucx|inproc)://\S+$")
+
+
+class ComputeError(LiquifabError):
+    """The compute engine cannot run the work: no scheduler at the address, a task whose workers kept dying."""
+
+
+class ComputeSettings(BaseModel):
+    """The ``[compute]`` table: where tasks run and where their results are kept."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    scheduler: str = "local"
+    """``"local"`` (a cluster of processes on this machine), ``"serial"`` (this process) or ``tcp://HOST:PORT``."""
+    workers: Annotated[int, Field(ge=1, le=MAX_WORKERS)] | None = None
+    """Processes of the local cluster (default: the number of cores); ignored for a remote scheduler."""
+    cache: str | None = None
+    """Result cache folder (``~`` expanded; ``"off"`` disables); ``$LIQUIFAB_CACHE`` overrides it."""
+
+    @field_validator("scheduler")
+    @classmethod
+    def _scheduler(cls, value: str) -> str:
+        value = value.strip()
+        if value not in ("local", "serial") and not _ADDRESS.match(value):
+            raise ValueError(f'must be "local" (processes on this machine), "serial" (in this process) or a scheduler '
+                             f"address like tcp://HOST:8786 (got {value!r})")
+        return value
+
+
+def resolve_settings(configured: ComputeSettings | None, scheduler: str | None = None) -> ComputeSettings:
+    """``configured`` (the project's ``[compute]``) with ``$LIQUIFAB_SCHEDULER`` and then ``scheduler`` (the
+    command's ``--scheduler``) applied. A bad value is a :class:`ComputeError` naming where it came from."""
+    settings = configured or ComputeSettings()
+    for source, value in ((SCHEDULER_ENV, os.environ.get(SCHEDULER_ENV)), ("--scheduler", scheduler)):
+        if value:
+            try:
+                settings = ComputeSettings.model_validate({**settings.model_dump(), "scheduler": value})
+            except ValueError as error:
+                message = error.errors()[0]["msg"].removeprefix("Value error, ") if hasattr(error, "errors") else error
+                raise ComputeError(f"{source}: {message}") from None
+    return settings
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of work: ``function(*args)`` (module-level and picklable: it may run on another machine).
+
+    ``key`` is its Dask key (deterministic, e.g. from the cache key, so equal work on a shared cluster is one task);
+    ``local_kwargs`` are passed only when the task runs alone in this process (a progress callback, say)."""
+
+    key: str
+    label: str
+    function: Callable[..., Any]
+    args: tuple = ()
+    local_kwargs: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class TaskFailure:
+    """A task that raised a user error: the error's class name and message (the traceback stays on the worker)."""
+
+    label: str
+    kind: str
+    message: str
+
+
+def call_task(function: Callable[..., Any], args: tuple, kwargs: dict | None = None) -> Any:
+    """Run a task; a :class:`LiquifabError` becomes a :class:`TaskFailure` (plain data, always picklable)."""
+    try:
+        return function(*args, **(kwargs or {}))
+    except LiquifabError as error:
+        return TaskFailure("", type(error).__name__, str(error))
+
+
+def engine_for(settings: ComputeSettings, tasks: int) -> str:
+    """``"serial"``, ``"local"`` or the scheduler address that :func:`run_tasks` uses for ``tasks`` tasks."""
+    if settings.scheduler == "serial" or (settings.scheduler == "local" and tasks <= 1):
+        return "serial"
+    return settings.scheduler
+
+
+def local_workers(settings: ComputeSettings, tasks: int) -> int:
+    """Processes of the local cluster: ``workers`` or the cores, no more than the tasks."""
+    return max(1, min(settings.workers or os.cpu_count() or 1, tasks))
+
+
+def run_tasks(tasks: Sequence[Task], settings: ComputeSettings, *, console=None, title: str = "tasks",
+              on_done: Callable[[int, Any], None] | None = None) -> list[Any]:
+    """Run ``tasks`` on the engine of ``settings``; their results (or :class:`TaskFailure`) in the given order.
+
+    ``on_done(index, outcome)`` is called as each finishes (in order when serial). Ctrl-C cancels what is left."""
+    if not tasks:
+        return []
+    engine = engine_for(settings, len(tasks))
+    if engine == "serial":
+        return _run_serial(tasks, console, title, on_done)
+    return _run_distributed(tasks, settings, engine, console, title, on_done)
+
+
+def _progress(console, title: str, total: int):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+                        TextColumn("ETA"), TimeRemainingColumn(), TimeElapsedColumn(), console=console, transient=True,
+                        disable=console is None)
+    handle = progress.add_task(title, total=total, info="")
+    return progress, handle
+
+
+def _info(done: int, running: int, queued: int) -> str:
+    return f"done {done} · running {running} · queued {queued}"
+
+
+def _labelled(outcome: Any, task: Task) -> Any:
+    if isinstance(outcome, TaskFailure):
+        return TaskFailure(task.label, outcome.kind, outcome.message)
+    return outcome
+
+
+def _run_serial(tasks: Sequence[Task], console, title: str, on_done) -> list[Any]:
+    if len(tasks) == 1:  # alone: its own progress (a solve shows its levels), no bar over one task
+        outcome = _labelled(call_task(tasks[0].function, tasks[0].args, tasks[0].local_kwargs), tasks[0])
+        if on_done:
+            on_done(0, outcome)
+        return [outcome]
+    outcomes = []
+    progress, handle = _progress(console, title, len(tasks))
+    with progress:
+        for k, task in enumerate(tasks):
+            progress.update(handle, completed=k, info=_info(k, 1, len(tasks) - k - 1))
+            outcomes.append(_labelled(call_task(task.function, task.args), task))
+            if on_done:
+                on_done(k, outcomes[-1])
+        progress.update(handle, completed=len(tasks), info=_info(len(tasks), 0, 0))
+    return outcomes
+
+
+def _connect(settings: ComputeSettings, engine: str, tasks: int):
+    """A ``(client, cluster or None)`` for the engine; ComputeError when it cannot be reached or started."""
+    from distributed import Client
+
+    try:
+        if engine == "local":
+            cluster = _local_cluster(local_workers(settings, tasks))
+            try:
+                return Client(cluster, set_as_default=False), cluster
+            except BaseException:
+                cluster.close()
+                raise
+        return Client(engine, timeout=CONNECT_TIMEOUT_S, set_as_default=False), None
+    except (OSError, TimeoutError) as error:
+        where = "start a local cluster" if engine == "local" else f"reach the Dask scheduler at {engine}"
+        raise ComputeError(f"compute: cannot {where}: {error} (check --scheduler / [compute] scheduler, or use "
+                           f"--scheduler serial)") from None
+
+
+def _local_cluster(workers: int):
+    """A LocalCluster of ``workers`` processes, one thread each; its HTTP endpoint on a free port (``:0``: two runs
+    at once do not fight over 8787)."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(WORKER_CONFIG):  # the nannies hand this configuration to the worker processes
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                            silence_logs=logging.CRITICAL)
+
+
+def _running(client, futures: dict) -> int:
+    """Tasks of ours a worker is processing (at most its thread count per worker)."""
+    try:
+        processing, threads = client.processing(), client.nthreads()
+    except (OSError, TimeoutError):
+        return 0
+    keys = {f.key for f in futures}
+    return sum(min(len(keys.intersection(k)), threads.get(w, 1)) for w, k in processing.items())
+
+
+def _outcome(future, task: Task) -> Any:
+    from distributed import KilledWorker
+
+    try:
+        return _labelled(future.result(), task)
+    except KilledWorker as error:
+        raise ComputeError(f"{task.label}: the workers running it died again and again ({error}); the task was "
+                           f"given up (distributed.scheduler.allowed-failures)") from None
+    except LiquifabError as error:  # raised outside call_task (unpickling, say): still the user's error
+        return TaskFailure(task.label, type(error).__name__, str(error))
+
+
+def _run_distributed(tasks: Sequence[Task], settings: ComputeSettings, engine: str, console, title: str,
+                     on_done) -> list[Any]:
+    client, cluster = _connect(settings, engine, len(tasks))
+    futures: dict = {}
+    try:
+        for k, task in enumerate(tasks):
+            future = client.submit(call_task, task.function, task.args, key=task.key, pure=False, retries=0)
+            futures.setdefault(future, []).append(k)
+        outcomes: list[Any] = [None] * len(tasks)
+        pending = set(futures)
+        progress, handle = _progress(console, f"{title} ({_engine_name(engine, client)})", len(tasks))
+        with progress:
+            while pending:
+                finished = {future for future in pending if future.done()}
+                if not finished:
+                    time.sleep(POLL_S)
+                pending -= finished
+                for future in finished:
+                    for k in futures[future]:
+                        outcomes[k] = _outcome(future, tasks[k])
+                        if on_done:
+                            on_done(k, outcomes[k])
+                done = sum(len(futures[f]) for f in futures if f not in pending)
+                running = _running(client, {f: 0 for f in pending})
+                progress.update(handle, completed=done, info=_info(done, running, len(tasks) - done - running))
+        return outcomes
+    except BaseException:  # Ctrl-C or a failure: nothing of ours keeps running
+        try:
+            client.cancel(list(futures), force=True)
+        except Exception:  # noqa: BLE001 - the client may already be gone; the original error matters
+            pass
+        raise
+    finally:
+        _close(client, cluster)
+
+
+def _engine_name(engine: str, client) -> str:
+    try:
+        workers = len(client.nthreads())
+    except (OSError, TimeoutError):
+        workers = 0
+    where = "local cluster" if engine == "local" else engine
+    return f"{where}, {workers} worker{'s' if workers != 1 else ''}"
+
+
+def _close(client, cluster) -> None:
+    start = time.perf_counter()
+    try:
+        client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+    logging.getLogger(__name__).debug("closed the compute engine in %.2f s", time.perf_counter() - start)

@@ -1,0 +1,321 @@
+"""The compute engine (liquifab/compute.py) and the result cache (liquifab/result_cache.py).
+
+A real Dask cluster — ``dask scheduler`` and two ``dask worker`` processes on localhost, free ports — solves a
+3-type habitat (three distinct bricks, coarse settings) and an 8-point volume sweep; the files must equal the
+serial run's byte for byte, except the wall-clock ``seconds`` of each solve (the one number the README says
+changes between two runs), and stay so when one worker is killed (SIGKILL, with its nanny) in the middle of a
+task. The cache must give back exactly what was solved, entries must appear only whole, and a second build must be
+served from it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bricks import BrickSpec, Ring
+from bricks.rotations import ROTATIONS
+from liquifab.compute import ComputeSettings, Task, TaskFailure, resolve_settings, run_tasks
+from liquifab.result_cache import ResultCache, solve_key
+from solver.settings import SolverSettings
+
+ROOT = Path(__file__).resolve().parent.parent
+DASK = Path(sys.executable).parent / "dask"
+COARSE = SolverSettings(edge_length_mm=8.0, tolerance=0.01)
+"""One level of 8 mm edges (2940 triangles): ~3 s a brick, converged; what the byte comparison needs is real
+solves, not accurate ones."""
+FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
+SECOND_BUILD_S = 2.0
+"""The issue's promise for a second build of an unchanged project (measured 0.2–0.6 s here under load)."""
+CLUSTER_START_TIMEOUT_S = 90
+"""Scheduler and two workers up (imports of dask on a loaded 2-core machine take several seconds each)."""
+
+
+def _brick(volume: float) -> BrickSpec:
+    return BrickSpec(size=80.0, volume=volume, rings=[Ring(face=f, r_in=20.0, r_out=25.0) for f in FACES])
+
+
+HABITAT = "\n".join(f"""
+[[bricks]]
+name = "{name}"
+position = [{i}, 0, 0]
+size = 80.0
+volume = {volume}
+[[bricks.rings]]
+face = "all"
+r_in = 20.0
+r_out = 25.0
+""" for i, (name, volume) in enumerate((("A", 50000.0), ("B", 60000.0), ("C", 70000.0)))) + """
+[solver]
+edge_length_mm = 8.0
+tolerance = 0.01
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _without_seconds(value):
+    if isinstance(value, dict):
+        return {k: _without_seconds(v) for k, v in value.items() if k != "seconds"}
+    if isinstance(value, list):
+        return [_without_seconds(v) for v in value]
+    return value
+
+
+def _content(path: Path) -> bytes:
+    """The file's bytes; in JSON and CSV files the wall-clock ``seconds`` are left out (they differ every run)."""
+    data = path.read_bytes()
+    if path.suffix == ".json":
+        return json.dumps(_without_seconds(json.loads(data)), indent=1).encode()
+    if path.suffix == ".csv":
+        rows = list(csv.reader(io.StringIO(data.decode())))
+        drop = rows[0].index("seconds") if "seconds" in rows[0] else None
+        return "\n".join(",".join(c for i, c in enumerate(r) if i != drop) for r in rows).encode()
+    return data
+
+
+def _assert_same_folders(a: Path, b: Path) -> None:
+    files_a = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files_a == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    for name in files_a:
+        assert _content(a / name) == _content(b / name), name
+    raw = [n for n in files_a if n.suffix not in (".json", ".csv")]
+    assert raw, "the meshes must be compared raw"
+
+
+@pytest.fixture(scope="module")
+def solved():
+    """One coarse solve of the reference brick (in this process)."""
+    from liquifab.solving import solve_brick
+
+    spec = _brick(60000.0).canonical()[0]
+    return spec, solve_brick(spec, COARSE)
+
+
+def test_cache_gives_back_exactly_what_was_solved(solved, tmp_path):
+    from liquifab.solving import write_solution
+
+    spec, result = solved
+    cache = ResultCache(tmp_path / "cache")
+    key = solve_key(spec, COARSE)
+    assert cache.get(key) is None and cache.put(key, result, spec)
+    back = cache.get(key)
+    for f in fields(result):
+        mine, theirs = getattr(result, f.name), getattr(back, f.name)
+        if isinstance(mine, np.ndarray):
+            assert mine.dtype == theirs.dtype and np.array_equal(mine, theirs, equal_nan=True), f.name
+        else:
+            assert type(mine) is type(theirs) and (mine == theirs or mine != mine), f.name
+    for name, data in zip(("a", "b"), (result, back)):
+        write_solution(tmp_path / name, data, spec)
+    for file in ("solution.json", "solution.ply", "solution.stl"):
+        assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes()
+    assert cache.info().entries == 1 and cache.info().bytes > 100_000
+    # the key: the canonical spec (any rotation of the brick), the settings
+    turned = _brick(60000.0).model_copy(update={"rings": [Ring(face="+x", r_in=20.0, r_out=25.0)]})
+    assert solve_key(turned.rotated(ROTATIONS[5]), COARSE) == solve_key(turned, COARSE)
+    assert solve_key(spec, COARSE) != solve_key(spec, COARSE.model_copy(update={"tolerance": 0.005}))
+    assert solve_key(spec, COARSE) != solve_key(_brick(60001.0), COARSE)
+
+
+def test_cache_entries_appear_whole(solved, tmp_path, monkeypatch):
+    import liquifab.solving
+
+    spec, result = solved
+    cache = ResultCache(tmp_path)
+    key = solve_key(spec, COARSE)
+
+    def dies_halfway(directory, *args):
+        directory.mkdir(parents=True, exist_ok=True)
+        (directory / "solution.json").write_text("{")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(liquifab.solving, "write_solution", dies_halfway)
+    with pytest.raises(OSError):
+        cache.put(key, result, spec)
+    assert cache.get(key) is None and not cache.has(key) and cache.info().entries == 0
+    assert not list(tmp_path.rglob("*.partial"))  # cleaned up
+    # a writer killed (SIGKILL: no clean-up) leaves only a temporary folder, which is never read as an entry
+    (tmp_path / "v1" / key[:2] / f".{key[:16]}.x.partial").mkdir(parents=True)
+    (tmp_path / "v1" / key[:2] / f".{key[:16]}.x.partial" / "result.json").write_text("{")
+    assert cache.get(key) is None and cache.info().entries == 0
+    monkeypatch.undo()
+    assert cache.put(key, result, spec) and cache.get(key).area == result.area
+    assert cache.clear() == 1 and cache.get(key) is None
+
+
+def test_settings_and_errors(monkeypatch):
+    from liquifab.compute import ComputeError
+    from liquifab.project import ProjectError, loads_project
+
+    base = '[brick]\nsize = 80.0\nvolume = 60000.0\n[[brick.rings]]\nface = "all"\nr_in = 20.0\nr_out = 25.0\n'
+    project = loads_project(base + '[compute]\nscheduler = "tcp://10.0.0.1:8786"\nworkers = 3\ncache = "/shared/c"\n')
+    assert project.compute == ComputeSettings(scheduler="tcp://10.0.0.1:8786", workers=3, cache="/shared/c")
+    assert project == loads_project(base)  # where it runs is not what it is
+    for bad, field in (('scheduler = "cluster"', "compute.scheduler"), ("workers = 0", "compute.workers"),
+                       ("threads = 2", "compute.threads")):
+        with pytest.raises(ProjectError, match=field.replace(".", r"\.")):
+            loads_project(base + f"[compute]\n{bad}\n")
+    monkeypatch.setenv("LIQUIFAB_SCHEDULER", "serial")
+    assert resolve_settings(project.compute).scheduler == "serial"
+    assert resolve_settings(project.compute, "tcp://h:1").scheduler == "tcp://h:1"
+    with pytest.raises(ComputeError, match="--scheduler: must be"):
+        resolve_settings(None, "h:1")
+    monkeypatch.setattr("liquifab.compute.CONNECT_TIMEOUT_S", 1.0)
+    with pytest.raises(ComputeError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:"):
+        run_tasks([Task("k0", "x", str, ()), Task("k1", "y", str, ())],
+                  ComputeSettings(scheduler=f"tcp://127.0.0.1:{_free_port()}"), console=None)
+
+
+class Cluster:
+    """``dask scheduler`` and two ``dask worker`` subprocesses (each in its own process group, to kill whole)."""
+
+    def __init__(self, tmp: Path):
+        self.port = _free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
+        common = dict(cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        self.scheduler = subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(self.port),
+                                           "--no-dashboard"], **common)
+        self.workers = {name: subprocess.Popen([str(DASK), "worker", self.address, "--nthreads", "1", "--name", name,
+                                                "--no-dashboard", "--death-timeout", "60"], **common)
+                        for name in ("w0", "w1")}
+        from distributed import Client
+
+        deadline = time.monotonic() + CLUSTER_START_TIMEOUT_S
+        while True:
+            try:
+                self.client = Client(self.address, timeout=5, set_as_default=False)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        self.client.wait_for_workers(2, timeout=CLUSTER_START_TIMEOUT_S)
+
+    def kill_when_busy(self, prefix: str) -> threading.Thread:
+        """A thread that waits until a worker runs a task whose key starts with ``prefix``, then kills it."""
+        self.killed: list[str] = []
+
+        def watch() -> None:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                names = {a: w["name"] for a, w in self.client.scheduler_info()["workers"].items()}
+                busy = [a for a, keys in self.client.processing().items() if any(str(k).startswith(prefix) for k in keys)]
+                if busy:
+                    time.sleep(0.5)  # well inside the task (each takes seconds)
+                    name = names[busy[0]]
+                    os.killpg(self.workers[name].pid, signal.SIGKILL)
+                    self.killed.append(name)
+                    return
+                time.sleep(0.05)
+
+        thread = threading.Thread(target=watch, daemon=True)
+        thread.start()
+        return thread
+
+    def close(self) -> None:
+        self.client.close()
+        for process in (*self.workers.values(), self.scheduler):
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=30)
+
+
+@pytest.fixture
+def cluster(tmp_path):
+    started = Cluster(tmp_path)
+    yield started
+    started.close()
+
+
+def test_cluster_gives_the_local_files_and_survives_a_killed_worker(cluster, tmp_path, monkeypatch):
+    from liquifab.cli import run_build
+    from liquifab.report.sweep import run_sweep, write_sweep
+
+    project = tmp_path / "habitat.toml"
+    project.write_text(HABITAT)
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache-serial"))
+    assert run_build(project, tmp_path / "serial", ["solve"], False, "serial") == 0
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache-cluster"))  # the cluster computes everything anew
+    assert run_build(project, tmp_path / "cluster", ["solve"], False, cluster.address) == 0
+    _assert_same_folders(tmp_path / "serial", tmp_path / "cluster")
+    assert len(list((tmp_path / "cache-cluster").rglob("result.json"))) == 3  # one entry per distinct brick
+    summary = json.loads((tmp_path / "cluster" / "summary.json").read_text())
+    assert summary["stages"][0]["summary"]["distinct_solves"] == 3
+
+    # an 8-point volume sweep; one worker is killed (with its nanny) while it solves a point
+    spec, volumes = _brick(60000.0), [45000.0 + 5000.0 * k for k in range(8)]
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache-serial"))
+    serial = run_sweep(spec, COARSE, "volume", volumes, marks=False, compute=ComputeSettings(scheduler="serial"))
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache-cluster"))
+    watcher = cluster.kill_when_busy("liquifab-solve-")
+    remote = run_sweep(spec, COARSE, "volume", volumes, marks=False, compute=ComputeSettings(scheduler=cluster.address))
+    watcher.join(timeout=5)
+    assert cluster.killed, "no worker was seen busy with a sweep point"
+    assert cluster.workers[cluster.killed[0]].poll() is not None
+    assert all(row["converged"] for row in serial.rows) and len(remote.rows) == 8
+    write_sweep(tmp_path / "sweep-serial", serial)
+    write_sweep(tmp_path / "sweep-cluster", remote)
+    _assert_same_folders(tmp_path / "sweep-serial", tmp_path / "sweep-cluster")
+
+    # a task raising a user error comes back as that error, not a Dask traceback
+    from liquifab.report.sweep import parse_range
+
+    (failure,) = run_tasks([Task("liquifab-test-bad-range", "a range", parse_range, ("1:2", "--volume"))],
+                           ComputeSettings(scheduler=cluster.address))
+    assert failure == TaskFailure("a range", "LiquifabError", "--volume: expected START:STOP:N, got '1:2'")
+
+
+def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_path, monkeypatch, capsys):
+    from liquifab.cli import run_build
+
+    project = tmp_path / "habitat.toml"
+    project.write_text(HABITAT)
+    env = {**os.environ, "LIQUIFAB_CACHE": str(tmp_path / "cache"), "LIQUIFAB_SCHEDULER": "local"}
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("kept")
+    command = [sys.executable, "-m", "liquifab", "solve", str(project), "-o", str(out)]
+    # Ctrl-C while the local cluster solves: exit 130, the folder exactly as it was, no staging folder left
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    for line in process.stdout:
+        if "to compute (local)" in line:
+            break
+    time.sleep(3.0)  # the cluster is up and solving
+    process.send_signal(signal.SIGINT)
+    output = process.communicate(timeout=60)[0]
+    assert process.returncode == 130, output
+    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+    assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
+    # a full run on the local cluster, then the same again from the cache (in this process: the tree's code
+    # fingerprint, part of the key, cannot change between the two runs while other work edits the solver)
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("LIQUIFAB_SCHEDULER", "local")
+    capsys.readouterr()
+    assert run_build(project, out, ["solve"], False) == 0
+    assert "3 to compute (local)" in capsys.readouterr().out
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    start = time.perf_counter()
+    assert run_build(project, out, ["solve"], False) == 0
+    elapsed = time.perf_counter() - start
+    assert "3 from the cache" in capsys.readouterr().out
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # byte-identical, seconds too
+    assert elapsed < SECOND_BUILD_S, elapsed
