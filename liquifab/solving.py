@@ -251,7 +251,7 @@ def solution_summary(result: SolveResult, spec: BrickSpec | None = None) -> dict
     def number(x):
         return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else float(x)
 
-    named = dict(getattr(result, "named_volumes", None) or {})  # duck-typed results (tests) may lack it
+    named = dict(result.named_volumes)
     summary = {
         "converged": bool(result.converged),
         "reason": result.reason,

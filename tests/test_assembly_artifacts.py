@@ -181,9 +181,12 @@ def test_habitat_3dm_reads_back_in_rhino3dm_and_agrees_with_the_solutions(small_
         for part in placement["parts"]:
             matrix, why = parse_transform(part["world_transform"], part["name"])
             assert matrix is not None, why
-            file_vertices, _ = out.part_mesh(small_assembly / step.fixator / part["file"])
+            mesh_or_why = out.part_mesh(small_assembly / part["file"])
+            assert not isinstance(mesh_or_why, str), mesh_or_why
+            file_vertices, _ = mesh_or_why
             placed = apply(matrix, file_vertices)
             mesh = parts[part["name"]].Geometry
             rhino = np.array([[v.X, v.Y, v.Z] for v in mesh.Vertices])
-            assert np.allclose(rhino.min(axis=0), placed.min(axis=0), atol=0.05)
-            assert np.allclose(rhino.max(axis=0), placed.max(axis=0), atol=0.05)
+            # the STL holds float32 (7 digits: ~1e-5 mm at 100 mm); measured 1.5e-6 mm
+            assert np.allclose(rhino.min(axis=0), placed.min(axis=0), atol=1e-4)
+            assert np.allclose(rhino.max(axis=0), placed.max(axis=0), atol=1e-4)

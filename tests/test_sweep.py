@@ -44,7 +44,7 @@ def _fake_solution(spec):
                            thickness_max=V / 10000.0, thickness_mean=V / 15000.0, mean_curvature=(V - 60000.0) * 1e-7,
                            area=30000.0, area_outer=15000.0, area_inner=15000.0, mean_curvature_spread=0.0,
                            inflation_volume=1.0, stable=True, vertices=np.zeros((4, 3)), faces=np.zeros((2, 3), int),
-                           iterations=7, seconds=0.1, levels=(), target_volume=V)
+                           iterations=7, seconds=0.1, levels=(), target_volume=V, named_volumes={})
 
 
 def test_sweep_outputs_with_fake_solves(monkeypatch, tmp_path):
