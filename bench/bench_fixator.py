@@ -36,6 +36,11 @@ def main(console: Console) -> None:
         start = time.perf_counter()
         files = fixators.write_outputs(Path(tmp), fixator)
         t_export = time.perf_counter() - start
+        from fixators.drawings import write_drawings
+
+        start = time.perf_counter()
+        write_drawings(Path(tmp) / "again", fixator)
+        t_drawings = time.perf_counter() - start
     total = t_build + t_export
     table = Table(title="reference fixator (stand-in liquid body)")
     table.add_column("phase")
@@ -43,7 +48,9 @@ def main(console: Console) -> None:
     table.add_column("ratio to 15 s target", justify="right")
     rows = [("import build123d (once per process)", t_import), ("model (parts, tessellation)", fixator.timings["model_s"]),
             ("checks (walls, clearance, UV, interference)", fixator.timings["checks_s"]),
-            ("liquid reference solid", fixator.timings["reference_s"]), ("export (STEP, STL, 3MF, BOM, JSON)", t_export)]
+            ("liquid reference solid", fixator.timings["reference_s"]),
+            ("export (STEP, STL, 3MF, BOM, JSON, instructions, drawings)", t_export),
+            ("  of which drawings (DXF, SVG, PDF; timed again alone)", t_drawings)]
     for name, seconds in rows:
         table.add_row(name, f"{seconds:.2f}", "")
     table.add_row("[bold]total (model + checks + export)", f"[bold]{total:.2f}", f"[bold]{total / TARGET_S:.2f}")

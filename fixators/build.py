@@ -14,6 +14,7 @@ from fixators import checks as ck
 from fixators.errors import FixatorError
 from fixators.layout import Layout, plan_layout
 from fixators.model import BomRow, Fixator, FixatorChecks, FixatorPart, PartCheck
+from fixators.partnumbers import DEFAULT_VARIANT, REVISION, marking, part_number
 from fixators.profiles import FixatorConfig, PrinterConfig
 from solver.result import SolveResult
 
@@ -106,6 +107,10 @@ def _part_mesh_check(part: FixatorPart, lay: Layout, liquid: SolveResult, liquid
     wpts, wnrm = ck.samples(mesh, density=ck.WALL_DENSITY_PER_MM2, lo=300, hi=800)
     ring = ring_layouts.get(part.ring) if part.role.startswith("ring") else None
     keep = np.ones(len(wpts), bool) if ring is None else ck.annulus_distance(wpts, ring) >= lay.pin_zone
+    if part.marking_bounds is not None:
+        # the debossed letters are a marking, not walls: the islands between them are exempt
+        lo_m, hi_m = np.asarray(part.marking_bounds[0]), np.asarray(part.marking_bounds[1])
+        keep &= ~np.all((wpts >= lo_m - 1e-6) & (wpts <= hi_m + 1e-6), axis=1)
     thick = ck.wall_thickness(mesh, wpts[keep], wnrm[keep])
     finite = np.isfinite(thick)
     if finite.any():
@@ -229,14 +234,21 @@ def fasteners(lay: Layout) -> dict[str, dict]:
     fast = lay.fastener
     hole = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
     uses: dict[str, dict] = {}
+    from fixators.geometry import LATCH_EAR_MM
+
     for r in lay.rings:
         tab = r.f + r.recess
-        key = f"ring tab {tab:g} mm"
-        length, engagement, floor = screw_length(tab, hole, fast["insert_length_mm"], lay.config.fastener)
-        entry = uses.setdefault(key, {"length_mm": length, "count": 0, "clamped_mm": tab, "engagement_mm": engagement,
-                                      "floor_mm": floor, "hole_depth_mm": hole, "rings": []})
-        entry["count"] += len(r.screw_angles)
-        entry["rings"].append(r.label)
+        latched = int(r.latch_angle is not None)
+        for key, clamped, count in ((f"ring tab {tab:g} mm", tab, len(r.screw_angles) - latched),
+                                    (f"plug latch {tab + LATCH_EAR_MM:g} mm", tab + LATCH_EAR_MM, latched)):
+            if count == 0:
+                continue
+            length, engagement, floor = screw_length(clamped, hole, fast["insert_length_mm"], lay.config.fastener)
+            entry = uses.setdefault(key, {"length_mm": length, "count": 0, "clamped_mm": clamped,
+                                          "engagement_mm": engagement, "floor_mm": floor, "hole_depth_mm": hole,
+                                          "rings": []})
+            entry["count"] += count
+            entry["rings"].append(r.label)
     if lay.joints:
         length, engagement, floor = screw_length(lay.s, hole, fast["insert_length_mm"], lay.config.fastener)
         uses["joint"] = {"length_mm": length, "count": len(lay.joints), "clamped_mm": lay.s, "engagement_mm": engagement,
@@ -250,8 +262,8 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
         >>> [r.kind for r in bill_of_materials(lay, parts)][-1]
         'equipment'
     """
-    rows = [BomRow(part=p.name, kind="printed", material=p.material, quantity=1, notes=f"{p.role}; prints {p.bed_face}")
-            for p in parts if p.printed]
+    rows = [BomRow(part=p.name, kind="printed", material=p.material, quantity=1,
+                   notes=f"{p.part_number} rev {REVISION}; {p.role}; prints {p.bed_face}") for p in parts if p.printed]
     size = lay.config.fastener
     fast = lay.fastener
     uses = fasteners(lay)
@@ -259,7 +271,8 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
     for key, use in sorted(uses.items(), key=lambda kv: kv[1]["length_mm"]):
         total += use["count"]
         where = ("panel to panel at the cube edges" if key == "joint"
-                 else f"{key} to panel (rings {', '.join(use['rings'])})")
+                 else f"{key} (plug ear + ring tab) to panel, the plug's positive latch (rings {', '.join(use['rings'])})"
+                 if key.startswith("plug latch") else f"{key} to panel (rings {', '.join(use['rings'])})")
         rows.append(BomRow(part=f"{size}x{use['length_mm']} socket head screw", kind="fastener", material="stainless steel A2",
                            quantity=use["count"],
                            notes=f"ISO 4762; {where}; {use['engagement_mm']:g} mm in the insert, tip "
@@ -286,7 +299,8 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
         hid = lay.config.hose_inner_diameter_mm
         stem, crest = barb_radii(lay.config, lay.printer)
         rows.append(BomRow(part=f"silicone hose ID {hid:g} mm", kind="fitting", material="silicone", quantity=n_fit,
-                           notes=f"onto the printed hose barbs (inlet, inflation): stem Ø{2 * stem:g}, crest Ø{2 * crest:g} mm"))
+                           notes=f"onto the printed hose barbs (inlet, inflation): stem Ø{2 * stem:g}, crest Ø{2 * crest:g} mm "
+                                 f"({crest / stem:.1f}× the hose ID; 1.1–1.3× is the usual barb rule)"))
     rows.append(BomRow(part=f"UV source ≤ Ø{lay.config.uv_source_diameter_mm:g} mm", kind="equipment", material="-",
                        quantity=1, notes=f"enters through ring {lay.ports['illumination']} after the sealing plug is removed"))
     return tuple(rows)
@@ -294,11 +308,12 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
 
 def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig | None = None,
                   config: FixatorConfig | None = None, held_faces: Collection[Face] | None = None,
-                  against_cured: Collection[Face] = ()) -> Fixator:
+                  against_cured: Collection[Face] = (), variant: str = DEFAULT_VARIANT) -> Fixator:
     """The fixture of one brick for the solved ``liquid`` (brick frame, cube centred on the origin).
 
     ``held_faces`` (default: every face with rings) and ``against_cured`` (faces on a cured brick: no part
     there) come from the assembly plan; the port rings from ``config`` (``inlet_ring`` …), else chosen here.
+    ``variant`` names the part numbers (``LF-<variant>-RPX0``, :mod:`fixators.partnumbers`).
 
         >>> fixator = build_fixator(spec, solution, held_faces=[Face.PX, Face.PZ], against_cured=[Face.NX])
     """
@@ -312,15 +327,21 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
     tol = config.tessellation_mm
     parts: list[FixatorPart] = []
 
-    def add(name, role, color, solid, ring=None, printed=True, face=None):
+    def add(name, role, color, solid, ring=None, printed=True, face=None, plug_inflation=None):
         if printed and len(solid.solids()) != 1:
             raise FixatorError(f"fixator: part {name} came out in {len(solid.solids())} pieces (geometry conflict)")
         face = face or (Face(ring.split("#")[0]) if ring else None)
+        mark = bounds = None
+        if printed:
+            solid, mark, bounds = geo.mark_part(lay, solid, marking(variant, name), ring=lay.ring(ring) if ring else None,
+                                                face=face, plug_inflation=plug_inflation)
         mesh = to_mesh(solid, tol)
         pose, bed = print_pose(mesh, face, role) if printed else (None, "")
         parts.append(FixatorPart(name=name, material=settings.material if printed else "liquid photopolymer (reference)",
                                  color=color, printed=printed, solid=solid, mesh=mesh, role=role, ring=ring,
-                                 face=face, print_to_frame=pose, bed_face=bed))
+                                 face=face, print_to_frame=pose, bed_face=bed,
+                                 part_number=part_number(variant, name) if printed else "", marking=mark,
+                                 marking_bounds=bounds))
 
     for face in lay.panel_faces:
         add(f"panel_{face_tag(face)}", "panel", COLORS["panel"], geo.panel_part(lay, face), face=face)
@@ -331,7 +352,7 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
             inflation = "inflation" in ring.plug
             kind = "plug (sealing, inflation port)" if ring.plug == "sealing+inflation" else f"plug ({ring.plug})"
             add(f"plug_{ring.plug.split('+')[0]}_{ring_tag(ring.label)}", kind, COLORS["plug"],
-                geo.plug_part(lay, ring, with_inflation=inflation), ring=ring.label)
+                geo.plug_part(lay, ring, with_inflation=inflation), ring=ring.label, plug_inflation=inflation)
     t1 = time.perf_counter()
     checks = check_parts(tuple(parts), lay, liquid)
     t2 = time.perf_counter()
@@ -350,8 +371,15 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
                              "knife_height_mm": lay.rings[0].knife_h, "flange_height_mm": lay.c,
                              "pin_zone_mm": lay.pin_zone, "held_faces": [f.value for f in lay.held_faces],
                              "against_cured": [f.value for f in Face if f in set(Face(x) for x in against_cured)],
-                             "panels": [f.value for f in lay.panel_faces]},
-                   timings={"model_s": t1 - t0, "checks_s": t2 - t1, "reference_s": t3 - t2})
+                             "panels": [f.value for f in lay.panel_faces],
+                             "sprue_neck_diameter_mm": geo.sprue_neck_diameter(config.inlet_channel_diameter_mm),
+                             "release_clearance_mm": lay.c,
+                             "liquid_volume_mm3": round(float(liquid.volume), 1),
+                             "markings": {p.name: (None if p.marking is None else
+                                                   {"text": p.marking.text, "font_mm": p.marking.size,
+                                                    "face": p.marking.face}) for p in parts if p.printed}},
+                   timings={"model_s": t1 - t0, "checks_s": t2 - t1, "reference_s": t3 - t2}, layout=lay,
+                   variant=variant)
     if config.slice_parts:
         from fixators.slicer import slice_fixator
 

@@ -39,16 +39,25 @@ def annulus_distance(points: np.ndarray, ring) -> np.ndarray:
     return np.hypot(z, d_rho)
 
 
+WALL_OPPOSITE_COS = 0.5
+"""A wall is material between two surfaces facing away from each other: a ray's hit counts as the wall's other side
+only if its outward normal is within 60° of the opposite of the sample's (cos ≤ −0.5). A hit on a surface at a right angle is
+the side of a corner next to the sample (e.g. a pry notch's wall seen from the cylinder beside it), not a wall."""
+
+
 def wall_thickness(mesh: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """Thickness along the inward normal from each sample to the opposite surface (inf if no hit)."""
+    """Thickness along the inward normal from each sample to the opposite surface (inf if no hit): the nearest hit
+    whose surface faces away (:data:`WALL_OPPOSITE_COS`)."""
     V = np.ascontiguousarray(mesh.vertices, dtype=float)
     F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    face_normals = np.asarray(mesh.face_normals)
     out = np.full(len(points), np.inf)
     eps = 1e-4
     for i, (p, nrm) in enumerate(zip(points, normals, strict=True)):
         hits = igl.ray_mesh_intersect(p - nrm * eps, -nrm, V, F, False)
-        if hits:
-            out[i] = min(h[1] for h in hits) + eps
+        opposite = [h[1] for h in hits if face_normals[h[0]] @ nrm <= -WALL_OPPOSITE_COS]
+        if opposite:
+            out[i] = min(opposite) + eps
     return out
 
 

@@ -143,7 +143,7 @@ def _3mf(part, path: Path, material: str, bed_centre: tuple[float, float]) -> No
 <model unit="millimeter" xml:lang="en-US" xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">
 <metadata name="Title">{part.name}</metadata>
 <metadata name="Application">LiquiFab CAD</metadata>
-<metadata name="Description">{part.role}; {material}; prints {part.bed_face}</metadata>
+<metadata name="Description">{part.part_number}; {part.role}; {material}; prints {part.bed_face}</metadata>
 <resources>
 <basematerials id="1"><base name="{material}" displaycolor="#{r:02X}{g:02X}{b:02X}"/></basematerials>
 <object id="2" name="{part.name}" type="model" pid="1" pindex="0">
@@ -265,4 +265,12 @@ def write_outputs(directory: Path, fixator: Fixator) -> list[Path]:
     report = directory / "fixator.json"
     report.write_text(json.dumps(check_report(fixator), indent=2, sort_keys=True, ensure_ascii=False) + "\n")
     written.append(report)
+    if fixator.layout is not None:
+        from fixators.drawings import write_drawings
+        from fixators.instructions import assembly_instructions
+
+        instructions = directory / "instructions.md"
+        instructions.write_text(assembly_instructions(fixator), encoding="utf-8")
+        written.append(instructions)
+        written += write_drawings(directory / "drawings", fixator)
     return written

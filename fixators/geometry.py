@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import build123d as bd
 
@@ -51,6 +52,27 @@ LEAD_IN_LENGTH_MM = 1.5
 PRY_NOTCH_MM = (6.0, 1.5, 2.0)
 """Width, height and radial depth of the two pry notches under a plug's cap rim: a flat screwdriver levers the plug
 out against its O-ring. They open towards the ring top, i.e. upwards when the plug prints cap-down."""
+LATCH_EAR_MM = 4.0
+"""Thickness of a plug's latch ear, the plain cap's (:data:`fixators.layout.LATCH_CAP_MM`): the ear prints on the bed
+with the cap and lies on the ring's tab; that tab's screw passes through both, so the plug cannot come out until
+that one screw is taken out (the ring stays held by its other screws)."""
+CAP_RIM_MM = 2.0
+"""Radial width of a plug's cap beyond its seal bore: the cap's annulus resting on the ring top (axial stop)."""
+CHANNEL_TURN_MM = 0.5
+"""The inlet channel turns from axial to diagonal this far above the panel's outer face (inside the flange)."""
+LUER_MOUTH_D_MM = 4.27
+"""Female Luer bore diameter at the mouth (ISO 80369-7: 4.27 mm)."""
+LUER_BORE_DEPTH_MM = 7.5
+"""Depth of the female Luer taper (ISO 80369-7: ≥ 7.5 mm)."""
+LUER_TAPER = 0.06
+"""Luer taper, 6 % on the diameter (ISO 80369-7)."""
+LUER_LUGS_MM = (10.5, 2.4, 1.6)
+"""Span, width and height of the two lock lugs left standing at the female Luer tip (the values the first design
+used; not yet checked against the ISO 80369-7 drawing of the lugs)."""
+BARB_LENGTH_MM = 2.5
+"""Axial length of each barb cone of a hose barb."""
+BARB_POSITIONS_MM = (4.0, 8.0)
+"""Where the two barbs end below the tip of a recessed hose barb (the hose's grip length covers both)."""
 CAP_THICKNESS_MM = 4.0
 """Cap of a plug resting on the ring top (axial stop and the pry notches), without the fitting recess."""
 def roof_angle(lay: Layout) -> float:
@@ -74,7 +96,7 @@ def recessed_fitting(kind: str, lay: Layout, channel_r: float) -> tuple[bd.Part,
     the block's material below that face, the channel arriving at z < 0). Cut the pocket, add nothing: the boss is
     what the pocket leaves standing. The pocket's roof is a cone at :func:`roof_angle` and the boss tip is flush with
     the outer face, so the part prints support-free with that face on the bed (the bore's flat end is a short bridge)."""
-    from fixators.layout import LUER_BOSS_R_MM, barb_radii, fitting_pocket_radius, fitting_recess
+    from fixators.layout import LUER_BOSS_R_MM, barb_bore_radius, barb_radii, fitting_pocket_radius, fitting_recess
 
     h = fitting_recess(lay.config)
     pocket_r = fitting_pocket_radius(lay.config, lay.printer)
@@ -84,25 +106,46 @@ def recessed_fitting(kind: str, lay: Layout, channel_r: float) -> tuple[bd.Part,
         pocket = (bd.Pos(0, 0, 0) * bd.Cone(boss_r, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + 1.0)
                   - _cyl(boss_r, -1.0, h + 2.0))
         # the two lock lugs at the tip (ISO 80369-7 female lock), left standing in the pocket
-        lugs = bd.Pos(0, 0, h - 1.6) * bd.Box(10.5, 2.4, 1.6 + 1.0, align=_MIN) - _cyl(boss_r - 0.01, h - 2.0, h + 2.0)
+        span, width, height = LUER_LUGS_MM
+        lugs = bd.Pos(0, 0, h - height) * bd.Box(span, width, height + 1.0, align=_MIN) - _cyl(boss_r - 0.01, h - 2.0, h + 2.0)
         pocket = pocket - lugs
         # female Luer bore: 6 % taper (4.27 mm at the mouth, 7.5 mm deep), then a cylinder down to the channel
-        mouth, depth = 4.27 / 2, 7.5
-        r_deep = mouth - 0.03 * depth
+        mouth, depth = LUER_MOUTH_D_MM / 2, LUER_BORE_DEPTH_MM
+        r_deep = mouth - LUER_TAPER / 2 * depth
         bore = bd.Pos(0, 0, h - depth) * bd.Cone(r_deep, mouth, depth, align=_MIN) + _cyl(mouth + 0.01, h - 0.001, h + 1.0)
         # swallows the channel's end (at z = -1); its flat end is a 3.8 mm bridge when printed upside down
         bore = bore + _cyl(r_deep, -2.0, h - depth + 0.01)
         return pocket, bore
     stem, crest = barb_radii(lay.config, lay.printer)
-    barb_len = 2.5
+    barb_len = BARB_LENGTH_MM
     boss = _cyl(stem, -1.0, h + 2.0)
-    for z in (h - 4.0 - barb_len, h - 8.0 - barb_len):
+    for z in (h - BARB_POSITIONS_MM[0] - barb_len, h - BARB_POSITIONS_MM[1] - barb_len):
         # crest towards the part, tapering to the stem towards the tip: the hose goes on from the tip and is held
         boss = boss + bd.Pos(0, 0, z) * bd.Cone(crest, stem, barb_len, align=_MIN)
     roof = _rise(lay, pocket_r - stem)
     pocket = bd.Cone(stem, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + 1.0) - boss
-    bore = _cyl(channel_r, -2.0, h + 1.0)
+    bore = _cyl(barb_bore_radius(lay.config, lay.printer, channel_r), -2.0, h + 1.0)
     return pocket, bore
+
+
+SPRUE_NECK_FRACTION = 0.55
+"""Diameter of the inlet channel's neck at the wetted face, as a fraction of the channel: the cured resin (a
+1.5 mm rod, tensile strength ~40–60 MPa for acrylate photopolymers) breaks at the neck's cross-section, 30 % of the
+channel's, when the inlet ring is pulled off — flush with the brick instead of tearing the brick's surface."""
+SPRUE_NECK_LENGTH_MM = 0.8
+"""Length of the neck from the wetted face: short (four 0.2 mm layers), so it adds little flow resistance."""
+
+
+def sprue_neck_diameter(channel_mm: float) -> float:
+    """The neck diameter of an inlet channel (never below the 0.8 mm the polymer still flows through, never above
+    the channel).
+
+        >>> sprue_neck_diameter(1.5)
+        0.825
+    """
+    from fixators.layout import MIN_INLET_CHANNEL_MM
+
+    return round(min(channel_mm, max(MIN_INLET_CHANNEL_MM, SPRUE_NECK_FRACTION * channel_mm)), 4)
 
 
 def ring_part(lay: Layout, ring: RingLayout) -> bd.Part:
@@ -135,8 +178,11 @@ def ring_part(lay: Layout, ring: RingLayout) -> bd.Part:
         tabs = boss_tab if tabs is None else tabs + boss_tab
         base = c + s + f  # the fitting stands on the old flange top, recessed into the thickened flange
         pocket, bore = recessed_fitting(lay.config.fitting, lay, channel_r)
-        z_turn = c + s + 0.5
-        channel = _cyl(channel_r, -1.0, z_turn, mx, my) + _segment((mx, my, z_turn), (bx, by, base - 1.0), channel_r)
+        z_turn = c + s + CHANNEL_TURN_MM
+        neck_r = sprue_neck_diameter(lay.config.inlet_channel_diameter_mm) / 2
+        # the breakable sprue: a short neck at the mouth, where the cured resin in the channel snaps off flush
+        channel = (_cyl(neck_r, -1.0, SPRUE_NECK_LENGTH_MM + 0.01, mx, my) + _cyl(channel_r, SPRUE_NECK_LENGTH_MM, z_turn, mx, my)
+                   + _segment((mx, my, z_turn), (bx, by, base - 1.0), channel_r))
         channel = channel + bd.Pos(bx, by, base) * (bore + pocket)
         cuts = channel if cuts is None else cuts + channel
     if tabs is not None:
@@ -168,27 +214,55 @@ def gland_groove(body_r: float, groove_r: float, z0: float, width: float, flank_
     return bd.revolve(bd.Plane.XZ * bd.Polygon(*pts, align=None), bd.Axis.Z)
 
 
-def plug_part(lay: Layout, ring: RingLayout, with_inflation: bool, with_seal: bool = True) -> bd.Part:
-    """A plug closing the ring bore: O-ring gland on its body, a cap resting on the ring top with a grip slot, or
-    the recessed inflation port fitting. Prints with the cap face on the bed."""
+@dataclass(frozen=True)
+class PlugDims:
+    """Section of a plug in its ring's local frame (mm): body radius (seal bore less the printer's clearance), cap
+    radius and thickness, bottom and top of the body, and the O-ring groove (bottom radius, lower end ``z0`` of its
+    cylindrical bottom, width)."""
+
+    body_r: float
+    cap_r: float
+    cap_t: float
+    bottom: float
+    top: float
+    groove_r: float
+    groove_z0: float
+    groove_width: float
+
+
+def plug_dimensions(lay: Layout, ring: RingLayout, with_inflation: bool) -> PlugDims:
+    """The section of the plug of ``ring`` (what :func:`plug_part` builds and the drawings dimension).
+
+        >>> plug_dimensions(lay, lay.ring("+x#0"), False).groove_r   # doctest: +SKIP
+    """
     from fixators.layout import fitting_pocket_radius, fitting_recess
 
-    clr = lay.printer.clearance_mm
-    top = ring.height
-    body_r = ring.r_seal - clr
-    bottom = ring.c
-    cap_r = ring.r_seal + 2.0
-    gland = ring.gland
+    top, bottom = ring.height, ring.c
+    body_r = ring.r_seal - lay.printer.clearance_mm
+    cap_r, cap_t = ring.r_seal + CAP_RIM_MM, CAP_THICKNESS_MM
     if with_inflation:
         cap_r = max(cap_r, fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm)
         cap_t = CAP_THICKNESS_MM + fitting_recess(lay.config)
-    else:
-        cap_t = CAP_THICKNESS_MM
+    gland = ring.gland
+    flank = _rise(lay, body_r - gland.groove_diameter_mm / 2)
+    z0 = bottom + 0.5 * (top - bottom) - gland.groove_width_mm / 2 + flank / 2
+    return PlugDims(body_r=body_r, cap_r=cap_r, cap_t=cap_t, bottom=bottom, top=top,
+                    groove_r=gland.groove_diameter_mm / 2, groove_z0=z0, groove_width=gland.groove_width_mm)
+
+
+def plug_part(lay: Layout, ring: RingLayout, with_inflation: bool, with_seal: bool = True) -> bd.Part:
+    """A plug closing the ring bore: O-ring gland on its body, a cap resting on the ring top with a grip slot, or
+    the recessed inflation port fitting. Prints with the cap face on the bed."""
+    d = plug_dimensions(lay, ring, with_inflation)
+    top, bottom, body_r, cap_r, cap_t = d.top, d.bottom, d.body_r, d.cap_r, d.cap_t
     plug = _cyl(body_r, bottom, top + 0.01) + _cyl(cap_r, top, top + cap_t)
+    if ring.latch_angle is not None:
+        # the latch ear over one of the ring's screws (it prints on the bed with the cap)
+        plug = plug + _tab(ring.r_screw, ring.latch_angle, ring.tab_half_width, top, top + LATCH_EAR_MM)
+        x, y = _polar(ring.r_screw, ring.latch_angle)
+        plug = plug - _cyl(lay.fastener["clearance_hole_mm"] / 2, top - 0.5, top + LATCH_EAR_MM + 0.5, x, y)
     if with_seal:
-        flank = _rise(lay, body_r - gland.groove_diameter_mm / 2)
-        z0 = bottom + 0.5 * (top - bottom) - gland.groove_width_mm / 2 + flank / 2
-        plug = plug - gland_groove(body_r, gland.groove_diameter_mm / 2, z0, gland.groove_width_mm, roof_angle(lay))
+        plug = plug - gland_groove(body_r, d.groove_r, d.groove_z0, d.groove_width, roof_angle(lay))
     if with_inflation:
         channel_r = lay.config.inflation_channel_diameter_mm / 2
         pocket, bore = recessed_fitting(lay.config.fitting, lay, channel_r)
@@ -297,3 +371,169 @@ def panel_part(lay: Layout, face) -> bd.Part:
     if world_cuts:
         part = part - world_cuts
     return part
+
+
+MARK_DEPTH_MM = 0.6
+"""Depth of the debossed part number: three 0.2 mm FDM layers (twelve SLA layers), deep enough to stay legible
+after the first layer's squish."""
+MARK_FONT_SIZES_MM = (4.0, 3.5, 3.0, 2.5, 2.0)
+"""Font sizes tried for the marking, largest first; bold strokes of a 2 mm font are about 0.4 mm, one FDM nozzle
+width — below that a printer cannot open the letters."""
+MARK_MARGIN_MM = 0.6
+"""Least material around the marking's box on its face (to the face's edges, holes, bores): one and a half FDM
+extrusion widths, so the letters never break into an edge."""
+
+
+@dataclass(frozen=True)
+class Marking:
+    """Where a part's number is debossed (part's local frame, mm): text, font size, centre, baseline angle, the
+    face's z, whether the face points along −z (the text is mirrored to read from outside), and which face."""
+
+    text: str
+    size: float
+    x: float
+    y: float
+    angle: float
+    z: float
+    downward: bool
+    face: str
+
+
+def _mark_cut(m: Marking) -> bd.Part:
+    sketch = bd.Text(m.text, font_size=m.size, font_style=bd.FontStyle.BOLD)
+    if m.downward:
+        sketch = bd.mirror(sketch, about=bd.Plane.XZ)
+    z0 = m.z - MARK_DEPTH_MM if not m.downward else m.z - 0.01
+    return bd.Pos(m.x, m.y, z0) * bd.Rot(0, 0, m.angle) * bd.extrude(sketch, MARK_DEPTH_MM + 0.01)
+
+
+def _mark_box(m: Marking, width: float, height: float, wall: float) -> bd.Part:
+    """The marking's box grown by :data:`MARK_MARGIN_MM` on the face and by a wall below the letters' floor: it must
+    lie in the part's material for the marking to touch nothing else."""
+    w, h, d = width + 2 * MARK_MARGIN_MM, height + 2 * MARK_MARGIN_MM, MARK_DEPTH_MM + wall
+    z0 = m.z - d if not m.downward else m.z
+    return bd.Pos(m.x, m.y, z0) * bd.Rot(0, 0, m.angle) * bd.Box(w, h, d, align=_MIN)
+
+
+def _outside(m: Marking, width: float, height: float, discs, band=None) -> bool:
+    """The marking's box (with margin) keeps out of every disc ``(cx, cy, r)`` (functional areas of the face) and, if
+    ``band = (r_lo, r_hi)`` is given, inside that annulus around the origin (a ring's top)."""
+    a = math.radians(m.angle)
+    hw, hh = width / 2 + MARK_MARGIN_MM, height / 2 + MARK_MARGIN_MM
+    if band is not None:
+        corners = [(m.x + sx * hw * math.cos(a) - sy * hh * math.sin(a), m.y + sx * hw * math.sin(a) + sy * hh * math.cos(a))
+                   for sx in (-1, 1) for sy in (-1, 1)]
+        if max(math.hypot(*c) for c in corners) > band[1]:
+            return False
+        discs = [*discs, (0.0, 0.0, band[0])]
+    for cx, cy, r in discs:
+        # the disc centre in the box's frame, and its distance to the box
+        dx, dy = cx - m.x, cy - m.y
+        lx, ly = dx * math.cos(a) + dy * math.sin(a), -dx * math.sin(a) + dy * math.cos(a)
+        if math.hypot(max(abs(lx) - hw, 0.0), max(abs(ly) - hh, 0.0)) < r:
+            return False
+    return True
+
+
+def place_marking(solid: bd.Part, plane: bd.Plane, text: str, candidates, discs, wall: float, band=None):
+    """The first candidate ``(x, y, angle, z, downward, face)`` (in ``plane``'s coordinates, the part's local frame)
+    × font size (largest first) whose box lies in the material of ``solid`` and outside the ``discs``: the
+    :class:`Marking` and its grown box in the fixator frame; (None, None) if none fits.
+
+        >>> place_marking(ring, plane, "LF-v1-RPX0 A", [(0, 24.5, 0, 25.5, False, "ring top")], [], 1.2)  # doctest: +SKIP
+    """
+    for size in MARK_FONT_SIZES_MM:
+        box = bd.Text(text, font_size=size, font_style=bd.FontStyle.BOLD).bounding_box()
+        width, height = box.size.X, box.size.Y
+        for x, y, angle, z, downward, face in candidates:
+            m = Marking(text, size, x, y, angle, z, downward, face)
+            if not _outside(m, width, height, discs, band):
+                continue
+            grown = plane * _mark_box(m, width, height, wall)
+            if (grown - solid).volume < 1e-6:
+                return m, grown
+    return None, None
+
+
+def mark_part(lay: Layout, solid: bd.Part, text: str, ring: RingLayout | None = None, face=None,
+              plug_inflation: bool | None = None):
+    """``solid`` (a ring, a plug if ``plug_inflation`` is not None, else the panel of ``face``) with ``text``
+    debossed on its non-functional face (:func:`ring_mark_candidates`, :func:`plug_mark_candidates`,
+    :func:`panel_mark_candidates`); returns (part, marking, bounds of the marking's grown box in the fixator frame),
+    marking and bounds None when no spot fits.
+
+        >>> part, marking, bounds = mark_part(lay, ring_part(lay, ring), "LF-v1-RPX0 A", ring=ring)   # doctest: +SKIP
+    """
+    if ring is not None:
+        plane = face_plane(ring.geo.face, 0.0, lay.half, ring.uv)
+        spots, discs, band = (ring_mark_candidates(lay, ring) if plug_inflation is None
+                              else plug_mark_candidates(lay, ring, plug_inflation))
+    else:
+        plane = face_plane(face, lay.c, lay.half)
+        spots, discs, band = panel_mark_candidates(lay, face)
+    marking, grown = place_marking(solid, plane, text, spots, discs, lay.printer.min_wall_mm, band)
+    if marking is None:
+        return solid, None, None
+    box = grown.bounding_box()
+    bounds = (tuple(box.min), tuple(box.max))
+    return solid - plane * _mark_cut(marking), marking, bounds
+
+
+def ring_mark_candidates(lay: Layout, ring: RingLayout):
+    """Marking spots on a ring's top (the face the ring prints on): straight text across the band between the bore
+    (or a plug's cap seat) and the spigot, at three radii and angles every 30° starting opposite the inlet boss;
+    the discs it keeps out of (the boss pocket) and the band ``(r_lo, r_hi)``."""
+    from fixators.layout import fitting_pocket_radius
+
+    lo = ring.r_bore
+    if ring.plug:
+        cap_r = plug_dimensions(lay, ring, "inflation" in ring.plug).cap_r
+        lead = LEAD_IN_LENGTH_MM * math.tan(math.radians(LEAD_IN_ANGLE_DEG))
+        lo = max(cap_r + lay.printer.clearance_mm, ring.r_seal + lead)
+    discs = []
+    if ring.latch_angle is not None:  # the plug's latch ear lies on the ring top there
+        for r in range(int(lo), int(ring.r_screw) + 1, 2):
+            x, y = _polar(float(r), ring.latch_angle)
+            discs.append((x, y, ring.tab_half_width))
+    start = 270.0
+    if ring.inlet:
+        bx, by = _polar(ring.r_boss, ring.boss_angle)
+        discs.append((bx, by, fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm))
+        start = ring.boss_angle + 180.0
+    spots = []
+    for k in range(12):
+        theta = (start + 30.0 * k) % 360.0
+        for f in (0.5, 0.4, 0.3):
+            x, y = _polar(lo + f * (ring.r_spigot - lo), theta)
+            spots.append((x, y, theta - 90.0, ring.height, False, "ring top"))
+    return spots, discs, (lo, ring.r_spigot)
+
+
+def plug_mark_candidates(lay: Layout, ring: RingLayout, with_inflation: bool):
+    """Marking spots on a plug's tip (the end towards the brick, the top layer when it prints cap-down), off the
+    inflation channel."""
+    d = plug_dimensions(lay, ring, with_inflation)
+    r = d.body_r / 2
+    spots = [(x, y, 0.0, d.bottom, True, "plug tip") for x, y in ((0.0, -r), (0.0, r), (0.0, 0.0))]
+    discs = [(0.0, 0.0, lay.config.inflation_channel_diameter_mm / 2 + lay.printer.min_wall_mm)] if with_inflation else []
+    return spots, discs, None
+
+
+def panel_mark_candidates(lay: Layout, face):
+    """Marking spots on a panel's outer face: along each side of the rim, at its middle and off it; the ring collars
+    (where the ring tabs seat) are kept out of."""
+    middle = lay.half + lay.c - lay.config.rim_width_mm / 2
+    spots = []
+    for along in (0.0, 0.15 * lay.spec.size, -0.15 * lay.spec.size):
+        for x, y, angle in ((along, -middle, 0.0), (along, middle, 180.0), (middle, along, 90.0), (-middle, along, 270.0)):
+            spots.append((x, y, angle, lay.s, False, "panel outer face (rim)"))
+    from fixators.layout import fitting_pocket_radius
+
+    discs = []
+    boss = fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm
+    for r in (r for r in lay.rings if r.geo.face == face):
+        discs.append((r.uv[0], r.uv[1], r.r_collar))
+        if r.inlet:
+            bx, by = _polar(r.r_boss, r.boss_angle)
+            discs.append((r.uv[0] + bx, r.uv[1] + by, boss))
+    return spots, discs, None

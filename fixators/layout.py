@@ -45,6 +45,39 @@ pressed in hot, so the insert seats flush."""
 OVERHANG_MARGIN_DEG = 10.0
 """Roofs of recesses, groove flanks, seal-bore steps and teardrop holes are made this much steeper than the
 printer's ``max_overhang_deg`` (from vertical): a roof exactly at the limit is where slicers start to support."""
+ANGLE_STEP_DEG = 5.0
+"""Step of the search over screw-circle and boss angles (72 positions): finer than a tab's angular width on the
+smallest ring, coarse enough to stay fast."""
+MIN_ROOF_ANGLE_DEG = 5.0
+"""Steepest a designed roof is ever made (from vertical), whatever the printer's overhang limit."""
+FLANGE_GAP_MM = 0.5
+"""The flange bottom (and every panel's inner face) sits this much beyond the clearance margin above the face
+plane: the margin is measured to the liquid, which may bulge up to the face plane next to an annulus; the gap also
+keeps a cured brick off the panels when it slides out (the release clearance)."""
+MIN_FLANGE_HEIGHT_MM = 2.0
+"""Least flange height above the face plane, whatever the clearance margin: room for the knife lip and a tube wall."""
+MIN_PRINTABLE_WALL_MM = 0.3
+"""The thinnest ``printer.min_wall_mm`` the project file accepts: a fix suggesting less cannot be applied."""
+SLA_MIN_WALL_MM = 0.6
+"""The sla profile's min wall (data/printers.json): a fix needing at least this names the profile."""
+TAB_RIM_MM = 1.0
+"""Material around a screw head on a ring tab: the tab's half width is the head radius plus this."""
+TAB_GAP_MM = 0.3
+"""Gap between a tab and the seat of another ring on the same face (print clearance of two separate parts)."""
+BOSS_INSET_MM = 4.0
+"""Radial room between the bore and the inlet boss's pocket: the inlet channel rises through the tube there."""
+BOSS_GAP_MM = 1.0
+"""Least gap between the inlet boss's pocket and a screw tab or another ring's keep-out."""
+BOSS_TAB_GAP_DEG_MM = 0.5
+"""Extra chord between the inlet boss and the nearest screw of its ring, mm."""
+PIN_ZONE_EXTRA_MM = 0.5
+"""The default pinning zone is the knife's reach (flange height × √2) plus this: ring surface that close to its own
+annulus is its knife edge, exempt from the clearance and wall checks."""
+BARB_CREST_FACTOR = 1.2
+"""Barb crest diameter / hose inner diameter: 1.1–1.3× holds a soft (Shore A 50–70) silicone hose without tearing it
+(e.g. Nordson / Value Plastics and Cole-Parmer barb guidance); the middle, 1.2×."""
+BARB_STEM_FACTOR = 1.0
+"""Barb stem diameter / hose inner diameter: the hose sits on the stem unstretched between the barbs."""
 PRIORITY = {"x": 0, "y": 1, "z": 2}  # panels of higher priority overlap the corner bars
 
 
@@ -83,6 +116,9 @@ class RingLayout:
     r_seal: float = 0.0
     """Radius of the seal bore above the flange bottom (z ≥ c) where the plug's O-ring seals: the gland's bore,
     ≥ ``r_bore`` (0 without a plug)."""
+    latch_angle: float | None = None
+    """The plug's positive latch: the screw angle of this ring whose screw also passes the ear of the plug's cap
+    (None without a plug)."""
 
     @property
     def label(self) -> str:
@@ -149,8 +185,8 @@ def _angle_ok(points: list[tuple[float, float]], bound: float, others: list[tupl
 
 def _choose_angles(center, radius, count, bound, others, avoid: tuple[float, ...] = (), avoid_gap: float = 0.0):
     best = None
-    for step in range(72):
-        theta0 = step * 5.0
+    for step in range(int(round(360.0 / ANGLE_STEP_DEG))):
+        theta0 = step * ANGLE_STEP_DEG
         angles = tuple((theta0 + k * 360.0 / count) % 360.0 for k in range(count))
         if any(min(abs(a - b) % 360.0, 360.0 - abs(a - b) % 360.0) < avoid_gap for a in angles for b in avoid):
             continue
@@ -194,7 +230,7 @@ def roof_angle_deg(max_overhang_deg: float) -> float:
         >>> roof_angle_deg(45.0), roof_angle_deg(30.0)
         (35.0, 20.0)
     """
-    return max(max_overhang_deg - OVERHANG_MARGIN_DEG, 5.0)
+    return max(max_overhang_deg - OVERHANG_MARGIN_DEG, MIN_ROOF_ANGLE_DEG)
 
 
 def fitting_recess(config: FixatorConfig) -> float:
@@ -207,14 +243,34 @@ def fitting_recess(config: FixatorConfig) -> float:
 
 
 def barb_radii(config: FixatorConfig, printer: PrinterSettings) -> tuple[float, float]:
-    """(stem, crest) radii of a hose barb, mm: the stem is the printed channel with its walls (at least the hose
-    bore), the crest 0.4 mm over it.
+    """(stem, crest) radii of a hose barb, mm, sized to the hose: stem = hose ID × :data:`BARB_STEM_FACTOR`, crest =
+    hose ID × :data:`BARB_CREST_FACTOR`. The channel narrows inside the barb to keep the printer's min wall
+    (:func:`barb_bore_radius`); raises :class:`FixatorError` when even :data:`MIN_INLET_CHANNEL_MM` does not fit.
 
-        >>> barb_radii(FixatorConfig(fitting="hose-barb"), PrinterConfig().settings())   # doctest: +SKIP
+        >>> barb_radii(FixatorConfig(fitting="hose-barb"), PrinterConfig(profile="sla").settings())
+        (1.5, 1.8)
     """
-    channel = max(config.inlet_channel_diameter_mm, config.inflation_channel_diameter_mm)
-    stem = max(config.hose_inner_diameter_mm, channel + 2 * printer.min_wall_mm) / 2
-    return stem, stem + 0.4
+    hose = config.hose_inner_diameter_mm
+    stem = BARB_STEM_FACTOR * hose / 2
+    if config.fitting == "hose-barb" and 2 * (stem - printer.min_wall_mm) < MIN_INLET_CHANNEL_MM - 1e-9:
+        need = MIN_INLET_CHANNEL_MM + 2 * printer.min_wall_mm
+        raise FixatorError(
+            f"fixator.hose_inner_diameter_mm: a {hose:g} mm hose needs a barb stem of Ø{2 * stem:g} mm (barbs are sized "
+            f"to the hose); with printer.min_wall_mm = {printer.min_wall_mm:g} mm it leaves no {MIN_INLET_CHANNEL_MM:g} mm "
+            f"channel: use a hose ≥ {need / BARB_STEM_FACTOR:g} mm ID, printer.min_wall_mm ≤ "
+            f"{max(stem - MIN_INLET_CHANNEL_MM / 2, 0):g} mm (e.g. profile sla), or fitting = 'luer-lock'")
+    return round(stem, 4), round(BARB_CREST_FACTOR * hose / 2, 4)
+
+
+def barb_bore_radius(config: FixatorConfig, printer: PrinterSettings, channel_r: float) -> float:
+    """Radius of the channel through a hose barb: the port's channel, narrowed to keep the printer's min wall in the
+    stem.
+
+        >>> barb_bore_radius(FixatorConfig(fitting="hose-barb"), PrinterConfig(profile="sla").settings(), 1.0)
+        0.9
+    """
+    stem, _ = barb_radii(config, printer)
+    return round(min(channel_r, stem - printer.min_wall_mm), 4)
 
 
 def fitting_pocket_radius(config: FixatorConfig, printer: PrinterSettings) -> float:
@@ -246,6 +302,7 @@ class _Dims:
     insert_outer: float  # heat-set insert outer diameter
     min_boss: float      # least boss diameter around an insert (fasteners.csv)
     max_overhang: float  # printer's largest overhang from vertical, degrees
+    insert_length: float = 0.0  # heat-set insert length
 
 
 def _held_and_against(spec: BrickSpec, held_faces, against_cured) -> tuple[tuple[Face, ...], tuple[Face, ...]]:
@@ -269,7 +326,7 @@ def _held_and_against(spec: BrickSpec, held_faces, against_cured) -> tuple[tuple
 
 def _dimensions(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, fastener: dict) -> _Dims:
     wall = printer.min_wall_mm
-    c = max(config.clearance_margin_mm + 0.5, KNIFE_HEIGHT_MM + wall, 2.0)
+    c = max(config.clearance_margin_mm + FLANGE_GAP_MM, KNIFE_HEIGHT_MM + wall, MIN_FLANGE_HEIGHT_MM)
     s = config.panel_thickness_mm
     need_s = max(fastener["insert_outer_mm"] + 2 * wall, fastener["min_boss_mm"],
                  fastener["insert_length_mm"] + INSERT_HOLE_EXTRA_MM + wall)
@@ -288,7 +345,8 @@ def _dimensions(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
                  a=KNIFE_HEIGHT_MM * math.tan(math.radians(KNIFE_ANGLE_DEG)), wall=wall, clr=printer.clearance_mm,
                  insert_r=fastener["insert_hole_mm"] / 2.0, head_r=fastener["head_diameter_mm"] / 2.0, boss_r=boss_r,
                  tolerance=printer.tolerance_mm, insert_outer=fastener["insert_outer_mm"],
-                 min_boss=fastener["min_boss_mm"], max_overhang=printer.max_overhang_deg)
+                 min_boss=fastener["min_boss_mm"], max_overhang=printer.max_overhang_deg,
+                 insert_length=fastener["insert_length_mm"])
 
 
 def _assign_ports(config: FixatorConfig, geos: list[RingGeometry], held_geos: list[RingGeometry],
@@ -341,13 +399,13 @@ def _inlet_message(inlet: str, g_in: RingGeometry, d_in: float, dims: _Dims, hel
         fixes.append(f"fixator.inlet_ring one of {', '.join(wide)}")
     fixes.append(f"a ring ≥ {need:.2f} mm wide")
     thin_min = (width - 2 * dims.a - MIN_INLET_CHANNEL_MM) / 2
-    if largest < MIN_INLET_CHANNEL_MM and thin_min >= 0.3:
+    if largest < MIN_INLET_CHANNEL_MM and thin_min >= MIN_PRINTABLE_WALL_MM:
         fixes.append(f"fixator.inlet_channel_diameter_mm = {MIN_INLET_CHANNEL_MM:g} with printer.min_wall_mm ≤ "
                      f"{math.floor(thin_min * 100) / 100:g} mm")
     thinnest = (width - 2 * dims.a - d_in) / 2
-    if thinnest >= 0.3:
-        fixes.append(f"printer.min_wall_mm ≤ {math.floor(thinnest * 100) / 100:g} mm (e.g. profile sla, 0.6 mm)"
-                     if thinnest >= 0.6 else f"printer.min_wall_mm ≤ {math.floor(thinnest * 100) / 100:g} mm")
+    if thinnest >= MIN_PRINTABLE_WALL_MM:
+        fixes.append(f"printer.min_wall_mm ≤ {math.floor(thinnest * 100) / 100:g} mm (e.g. profile sla, {SLA_MIN_WALL_MM:g} mm)"
+                     if thinnest >= SLA_MIN_WALL_MM else f"printer.min_wall_mm ≤ {math.floor(thinnest * 100) / 100:g} mm")
     return (f"fixator.inlet_ring: ring {inlet} is {width:g} mm wide; the inlet channel ({d_in:g} mm) with "
             f"{dims.wall:g} mm walls needs a ring ≥ {need:.2f} mm wide; fixes that work: " + "; or ".join(fixes))
 
@@ -407,8 +465,8 @@ def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorC
     uv = spec.rings[index].center
     r_spigot, r_hole, r_screw, r_collar, same_face = _seat_radii(spec, g, index, dims, held_geos, all_labels)
     bound = half + c - dims.insert_outer / 2 - wall
-    tab_half = dims.head_r + 1.0
-    keepouts = [(ouv, max(o.r_out + SPIGOT_WALL_MM + clr + tab_half + 0.3,
+    tab_half = dims.head_r + TAB_RIM_MM
+    keepouts = [(ouv, max(o.r_out + SPIGOT_WALL_MM + clr + tab_half + TAB_GAP_MM,
                           o.r_out + SPIGOT_WALL_MM + clr + insert_r + wall)) for o, ouv in same_face]
     # screws and fitting bosses already placed on this face keep their distance too
     keepouts += [(p, 2 * tab_half + clr) for p in placed.get(g.face, [])]
@@ -417,12 +475,13 @@ def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorC
     r_boss = 0.0
     avoid: tuple[float, ...] = ()
     if is_inlet:
-        r_boss = g.r_in + a + 4.0 + boss_r
+        r_boss = g.r_in + a + BOSS_INSET_MM + boss_r
         choice = _choose_angles(uv, r_boss, 1, half + c - boss_r - wall,
-                                [(p, k - tab_half + boss_r + 1.0) for p, k in keepouts])
+                                [(p, k - tab_half + boss_r + BOSS_GAP_MM) for p, k in keepouts])
         boss_angle = choice[1][0]
         avoid = (boss_angle,)
-    gap = math.degrees(2 * math.asin(min(1.0, (boss_r + 1.0 + tab_half + 0.5) / (2 * r_screw)))) if is_inlet else 0.0
+    chord = boss_r + BOSS_GAP_MM + tab_half + BOSS_TAB_GAP_DEG_MM
+    gap = math.degrees(2 * math.asin(min(1.0, chord / (2 * r_screw)))) if is_inlet else 0.0
     best = None
     for count in (3, 2):
         choice = _choose_angles(uv, r_screw, count, bound, keepouts, avoid, gap)
@@ -447,7 +506,42 @@ def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorC
         index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=dims.s,
         f=dims.f, r_bore=g.r_in + a, r_tube=g.r_out - a, r_spigot=r_spigot, r_hole=r_hole, r_screw=r_screw,
         r_collar=r_collar, screw_angles=best[1], tab_half_width=tab_half, inlet=is_inlet, boss_angle=boss_angle,
-        r_boss=r_boss, recess=recess, plug=plug, gland=gland, r_seal=r_seal)
+        r_boss=r_boss, recess=recess, plug=plug, gland=gland, r_seal=r_seal,
+        latch_angle=_latch_angle(best[1], boss_angle) if _latchable(plug, dims, recess) else None)
+
+
+LATCH_CAP_MM = 4.0
+"""A plug's latch ear is as thick as its plain cap (``fixators.geometry.CAP_THICKNESS_MM``): it prints on the bed
+with the cap and lies on the ring's tab."""
+
+
+def _latchable(plug: str | None, dims: _Dims, recess: float) -> bool:
+    """Whether a ring's plug gets the positive latch: a plain sealing plug (the inflation plug's cap is as thick as
+    its recessed fitting, so an ear through its full height would need a screw longer than stock), and a stock
+    screw that goes through ear and tab (:func:`fixators.build.screw_length`)."""
+    if plug != "sealing":
+        return False
+    from fixators.build import MIN_ENGAGEMENT, SCREW_FLOOR_MM, STANDARD_SCREW_LENGTHS
+
+    clamped = dims.f + recess + LATCH_CAP_MM
+    hole = dims.insert_length + INSERT_HOLE_EXTRA_MM
+    return any(clamped + MIN_ENGAGEMENT * dims.insert_length - 1e-9 <= n <= clamped + hole - SCREW_FLOOR_MM + 1e-9
+               for n in STANDARD_SCREW_LENGTHS)
+
+
+def _latch_angle(screw_angles: tuple[float, ...], boss_angle: float | None) -> float:
+    """The screw angle farthest (in angle) from the plug's pry notches (0° and 180°) and the inlet boss: the plug's
+    latch ear lies over that screw.
+
+        >>> _latch_angle((0.0, 120.0, 240.0), None)
+        120.0
+    """
+    avoid = (0.0, 180.0) + ((boss_angle,) if boss_angle is not None else ())
+
+    def gap(a: float) -> float:
+        return min(min(abs(a - b) % 360.0, 360.0 - abs(a - b) % 360.0) for b in avoid)
+
+    return max(screw_angles, key=lambda a: (round(gap(a), 6), -a))
 
 
 JOINT_POSITIONS = (0.3, 0.25, 0.35, 0.2, 0.4, 0.15, 0.45)
@@ -520,7 +614,7 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
     held_geos = [g for g in geos if g.face in held]
     fastener = fastener_table()[config.fastener]
     dims = _dimensions(spec, printer, config, fastener)
-    pin_zone = config.pin_zone_mm if config.pin_zone_mm is not None else dims.c * math.sqrt(2.0) + 0.5
+    pin_zone = config.pin_zone_mm if config.pin_zone_mm is not None else dims.c * math.sqrt(2.0) + PIN_ZONE_EXTRA_MM
     ports = _assign_ports(config, geos, held_geos, dims)
     placed: dict[Face, list[tuple[float, float]]] = {}
     rings = tuple(_ring_layout(spec, g, dims, config, ports, held_geos, all_labels, placed) for g in held_geos)

@@ -28,6 +28,15 @@ class FixatorPart:
     None for reference bodies."""
     bed_face: str = ""
     """Which face of the part lies on the print bed (for the shop and the drawings)."""
+    part_number: str = ""
+    """``LF-<variant>-<code>`` (:mod:`fixators.partnumbers`): in the BOM, on the drawing and debossed on the part.
+    Empty for reference bodies."""
+    marking: Any = None
+    """Where the part number is debossed (:class:`fixators.geometry.Marking`), None if no spot fits (or a reference
+    body)."""
+    marking_bounds: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    """Axis-aligned box (fixator frame, mm) around the marking and the material under it: the wall check skips the
+    islands between the letters there."""
 
     def print_mesh(self):
         """``mesh`` moved into the print pose (a new trimesh).
@@ -107,6 +116,10 @@ class Fixator:
     ports: dict[str, str] = field(default_factory=dict)
     settings: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    layout: Any = None
+    """The :class:`fixators.layout.Layout` the parts were built from (the drawings dimension it)."""
+    variant: str = "v1"
+    """The fixator variant the part numbers name (``build_fixator(..., variant=)``)."""
 
     @property
     def printed_parts(self) -> tuple[FixatorPart, ...]:

@@ -53,7 +53,7 @@ def _cylinders(solid, axis_point, axis_dir):
             continue
         box = face.bounding_box()
         extent = abs(np.array([box.size.X, box.size.Y, box.size.Z]) @ d0)
-        out.append((face.radius, extent))
+        out.append((BRepAdaptor_Surface(face.wrapped).Cylinder().Radius(), extent))
     return out
 
 
@@ -128,9 +128,9 @@ def test_screws_and_inserts_measured_on_the_model(built):
     settings, fixator = built
     fast = fastener_table()["M3"]
     lay = plan_layout(_spec(), settings, FixatorConfig())
-    screws = {int(re.match(r"M3x(\d+) ", r.part).group(1)): r for r in _bom(fixator, "fastener") if "screw" in r.part}
+    screws = [(int(re.match(r"M3x(\d+) ", r.part).group(1)), r) for r in _bom(fixator, "fastener") if "screw" in r.part]
     insert = next(r for r in _bom(fixator, "fastener") if "insert" in r.part)
-    assert insert.quantity == sum(r.quantity for r in screws.values())
+    assert insert.quantity == sum(r.quantity for _, r in screws)
     for ring_layout in lay.rings:
         face = ring_layout.geo.face
         ring_part = next(p for p in fixator.printed_parts if p.ring == ring_layout.label and p.role.startswith("ring"))
@@ -146,9 +146,13 @@ def test_screws_and_inserts_measured_on_the_model(built):
             assert hole_r == pytest.approx(fast["insert_hole_mm"] / 2)
             clearance_r = fast["clearance_hole_mm"] / 2
             tab = max(w for r, w in _cylinders(ring_part.solid, axis_point, n) if r == pytest.approx(clearance_r))
+            latched = angle == ring_layout.latch_angle
+            if latched:  # the plug's latch ear lies on this tab: its screw clamps ear and tab
+                plug = next(p for p in fixator.printed_parts if p.ring == ring_layout.label and p.role.startswith("plug"))
+                tab += max(w for r, w in _cylinders(plug.solid, axis_point, n) if r == pytest.approx(clearance_r))
             wall = ring_layout.r_screw - seat - fast["insert_outer_mm"] / 2
             assert wall >= settings.min_wall_mm - 1e-9 and 2 * (ring_layout.r_screw - seat) >= fast["min_boss_mm"] - 1e-9
-            length, row = next((n_, r) for n_, r in screws.items() if ring_layout.label in r.notes)
+            length, row = next((n_, r) for n_, r in screws if ring_layout.label in r.notes and ("latch" in r.notes) == latched)
             assert tab + depth - length >= 1.0 - 1e-9, (ring_layout.label, tab, depth, length)
             assert length - tab >= 0.5 * fast["insert_length_mm"] - 1e-9
             assert f"tip {tab + depth - length:g} mm above the hole floor" in row.notes
