@@ -20,7 +20,7 @@ demo: $(STAMP)
 
 # two test workers on two cores: one BLAS thread each, or the threads fight over the cores
 test: $(STAMP)
-	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2 -q
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 $(BIN)/python -m pytest -n 2 -q --durations=25
 
 bench: $(STAMP)
 	$(BIN)/python -m bench
