@@ -306,8 +306,9 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
     assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
     assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
     # a full run on the local cluster, then the same again from the cache (in this process: the tree's code
-    # fingerprint, part of the key, cannot change between the two runs while other work edits the solver)
-    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache"))
+    # fingerprint, part of the key, cannot change between the two runs while other work edits the solver). A fresh
+    # cache: solves that finished before the Ctrl-C are (rightly) cached, how many depends on the machine's speed
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache-full"))
     monkeypatch.setenv("LIQUIFAB_SCHEDULER", "local")
     capsys.readouterr()
     assert run_build(project, out, ["solve"], False) == 0

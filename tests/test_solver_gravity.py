@@ -7,8 +7,8 @@
   edge 1/16): extrapolated area 1.3e-6, 2H(0) = λ 2.5e-6, energy 7e-7 from the ODE; the profile (radius of every
   free vertex against r(z)) 6.8e-4 at the finest level, 7.3e-6 extrapolated from levels 1 and 2. Gravity changes
   λ by 2.3 % here, so the agreement checks the body force, not only the weightless bridge.
-* Surface Evolver (``gravity_constant 1``, body ``density k``) on the reference brick at Bo = 1 (Bo = 2 measured
-  by hand; ``evolver`` marked). On the bridge (Bo = 1, 4 levels) Evolver's extrapolated energy is 1e-7 and its
+* Surface Evolver (``gravity_constant 1``, body ``density k``) on the reference brick at Bo = 1 and 2
+  (``evolver`` marked). On the bridge (Bo = 1, 4 levels) Evolver's extrapolated energy is 1e-7 and its
   extrapolated pressure 2e-6 from the ODE: Evolver's body pressure is the multiplier at z = 0, as ours.
 """
 
@@ -173,12 +173,12 @@ def test_bridge_pressure_varies_with_height(bridge):
 
 # --- Surface Evolver on the reference brick --------------------------------------------------------------------
 
-EVOLVER_BONDS = (1.0,)
+EVOLVER_BONDS = (1.0, 2.0)
 """Bo = k L² at L = 80 mm (k = Bo / 6400 1/mm²; 1 is a mismatch of ~0.33 kg/m³ against 20 mN/m). Measured at Bo = 1:
 energy 7e-6, pressure 4.7e-5, surfaces 0.027 / 0.035 mm (outer / inner) apart, while gravity moved them 0.57 / 0.76 mm
 from the weightless brick; at Bo = 2 energy 8.5e-6, pressure 4.3e-5, surfaces 0.031 / 0.034 mm, moved 1.16 / 1.55 mm.
-One Bond number only: one Evolver run of the brick at three levels costs 35-70 s of the
-test budget. The range is narrow: the wall (3.2 mm weightless) thins to 1.9 mm at Bo = 1, 0.6 mm at Bo = 2, and the
+Two Bond numbers (one Evolver run of the brick at three levels costs 35-70 s each). The range is narrow: the
+wall (3.2 mm weightless) thins to 1.9 mm at Bo = 1, 0.6 mm at Bo = 2, and the
 inner and outer surfaces cross near Bo = 2.4 (our solver then refuses the level; Evolver, which does not check,
 returns the crossed surfaces)."""
 BRICK_LEVELS = 3

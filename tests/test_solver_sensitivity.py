@@ -155,7 +155,8 @@ def test_brick_tolerances_match_a_resolve(brick, heavy, tmp_path):
 
     _, spec, settings, result = brick
     report = tl.write_tolerance_report(tmp_path, [("reference", spec, result)], settings)
-    assert [p.name for p in report.paths] == ["tolerance.md", "mismatch-reference.png"]
+    assert [p.name for p in report.paths] == ["tolerance.md", "mismatch-reference.png", "mismatch-reference.npy"]
+    assert np.load(report.paths[2]).shape == (len(result.vertices), 3)
     answers = report.entries[0][1]
     assert answers.converged and not answers.tension_assumed
     moved = max(hausdorff(result.vertices, result.faces[result.face_labels == label], heavy.vertices,
