@@ -212,9 +212,10 @@ def run_sheet(program: ProcessProgram) -> str:
 
 
 def write_outputs(directory: Path, rig: RigConfig, steps: Sequence[BrickProcessInput],
-                  program: ProcessProgram | None = None) -> list[Path]:
+                  program: ProcessProgram | None = None, rig_md_appendix: str = "") -> list[Path]:
     """Write rig.gcode, firmware.gcode, klipper.cfg and rig.md into ``directory``; RigError on bad input.
-    ``program`` is ``plan_program(rig, steps)`` when the caller has planned it already (planned here if not)."""
+    ``program`` is ``plan_program(rig, steps)`` when the caller has planned it already (planned here if not);
+    ``rig_md_appendix`` (Markdown) ends rig.md (the front door's tolerance answers)."""
     program = program if program is not None else plan_program(rig, steps)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -222,7 +223,7 @@ def write_outputs(directory: Path, rig: RigConfig, steps: Sequence[BrickProcessI
         "rig.gcode": program_gcode(program),
         "firmware.gcode": marlin_preamble(rig, program.settings),
         "klipper.cfg": klipper_fragment(rig, program.settings),
-        "rig.md": run_sheet(program),
+        "rig.md": run_sheet(program) + (f"\n{rig_md_appendix.rstrip()}\n" if rig_md_appendix else ""),
     }
     paths = []
     for name in OUTPUT_NAMES:

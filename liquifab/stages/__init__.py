@@ -195,3 +195,15 @@ def _has_sheet_bricks(context: Context) -> bool:
     habitat = context.habitat
     bricks = habitat.placements if habitat is not None else context.project.bricks
     return any(b.spec.model != "shell" for b in bricks)
+
+
+def distinct_solved_bricks(context: Context) -> list:
+    """The project's bricks with a solution, one per distinct shape (the first of each canonical form), in project
+    order: what the tolerance analysis and the report pictures run on once."""
+    seen, distinct = set(), []
+    for brick in context.project.bricks:
+        key = brick.spec.canonical()[0]
+        if brick.name in context.solutions and key not in seen:
+            seen.add(key)
+            distinct.append(brick)
+    return distinct

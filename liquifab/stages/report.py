@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from liquifab.stages import STAGE_HELP, Context, Stage, StageError, StageReport
+from liquifab.stages import STAGE_HELP, Context, Stage, StageError, StageReport, distinct_solved_bricks
 
 
 def _solution_checks(name: str, model, result, project) -> list:
@@ -84,17 +84,6 @@ class _Page:
     checks: list = field(default_factory=list)
     models: dict = field(default_factory=dict)
     glb: tuple[str, Path] | None = None
-
-
-def _distinct_bricks(context: Context) -> list:
-    """The project's solved bricks, one per distinct shape (one set of pictures each)."""
-    seen, distinct = set(), []
-    for brick in context.project.bricks:
-        key = brick.spec.canonical()[0]
-        if brick.name in context.solutions and key not in seen:
-            seen.add(key)
-            distinct.append(brick)
-    return distinct
 
 
 def _brick_pictures(context: Context, distinct: list, page: _Page) -> None:
@@ -187,7 +176,7 @@ def run(context: Context) -> StageReport:
     if not context.solutions:
         raise StageError("report: no solved liquid body (run the solve stage first)")
     started = time.perf_counter()
-    distinct = _distinct_bricks(context)
+    distinct = distinct_solved_bricks(context)
     page = _Page()
     _brick_pictures(context, distinct, page)
     for brick in (b for b in project.bricks if b.name in context.solutions):

@@ -51,27 +51,23 @@ def run(context: Context) -> StageReport:
         steps.append(process_input(label, placement.spec, solution, step))
     try:
         context.program = plan_program(rig, steps)
-        paths = write_outputs(context.out_dir, rig, steps, context.program)
+        appendix = _tolerance_section(context.tolerance) if context.tolerance is not None else ""
+        paths = write_outputs(context.out_dir, rig, steps, context.program, rig_md_appendix=appendix)
     except RigError as error:
         raise StageError(str(error)) from error
-    if context.tolerance is not None:
-        _append_tolerances(context.out_dir / "rig.md", context.tolerance)
     summary = {"steps": len(steps), "polymer_volume_ml": round(sum(s.polymer_volume_mm3 for s in steps) / 1000.0, 3),
                "inflation_volume_ml": round(sum(s.inflation_volume_mm3 for s in steps) / 1000.0, 3)}
     return StageReport(files=tuple(str(p.relative_to(context.out_dir)) for p in paths), summary=summary)
 
 
-def _append_tolerances(rig_md, tolerance) -> None:
-    """rig.md gets the tolerance stage's answers (what to match the tank to), as a section of its own."""
-    from liquifab.output import write_text_atomic
+def _tolerance_section(tolerance) -> str:
+    """The tolerance stage's answers (what to match the tank to) as a section of rig.md."""
     from liquifab.tolerance import render_tolerance_md
 
     text = render_tolerance_md(tolerance.entries).replace("# Tolerances", "## Density matching and tolerances", 1)
     lines = [line.replace("## ", "### ", 1) if line.startswith("## ") and not line.startswith("## Density") else line
              for line in text.splitlines()]
-    body = "\n".join(lines).rstrip("\n")
-    write_text_atomic(rig_md, rig_md.read_text(encoding="utf-8").rstrip("\n") + "\n\n" + body
-                      + "\n\nMaps and the same table: tolerance.md.\n")
+    return "\n".join(lines).rstrip("\n") + "\n\nMaps and the same table: tolerance.md.\n"
 
 
 STAGE = Stage(name="rig", help="Write the rig's firmware settings and process program (rig.gcode, rig.md).",

@@ -12,20 +12,14 @@ does not fail the build: the analysis is advice, the solve is the product.
 
 from __future__ import annotations
 
-from liquifab.stages import STAGE_HELP, Context, Stage, StageReport
+from liquifab.stages import STAGE_HELP, Context, Stage, StageReport, distinct_solved_bricks
 
 
 def run(context: Context) -> StageReport:
     from liquifab.tolerance import ToleranceError, write_tolerance_report
 
     project = context.project
-    seen, bricks = set(), []
-    for brick in project.bricks:  # one analysis per distinct shape
-        key = brick.spec.canonical()[0]
-        result = context.solutions.get(brick.name)
-        if result is not None and key not in seen:
-            seen.add(key)
-            bricks.append((brick.name, brick.spec, result))
+    bricks = [(b.name, b.spec, context.solutions[b.name]) for b in distinct_solved_bricks(context)]
     unconverged = [name for name, _, result in bricks if not result.converged]
     if unconverged or not bricks:
         return StageReport(summary={"tolerance": "not available"}, skipped=True,
