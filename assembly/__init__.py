@@ -13,18 +13,10 @@ parts behind this API live in ``assembly.compat`` (shared faces), ``assembly.pla
 ``assembly.collisions`` (fixator against cured bricks), ``assembly.outputs`` (files), ``assembly.cache``.
 """
 
-from assembly.cache import SolutionCache
 from assembly.config import AssemblyConfig, PortPreferences
 from assembly.errors import AssemblyError
 from assembly.layout import Placement, generate, grid, hollow_shell, line
-from assembly.planner import Plan, PortRequirements, Ports, Step, plan
-
-
-def check_steps(*args, **kwargs):
-    """See :func:`assembly.collisions.check_steps` (every step's fixator against the cured bricks)."""
-    from assembly.collisions import check_steps as run
-
-    return run(*args, **kwargs)
+from assembly.planner import Plan, Ports, Step, plan
 
 
 def write_outputs(*args, **kwargs):
@@ -35,6 +27,6 @@ def write_outputs(*args, **kwargs):
 
 
 __all__ = [
-    "AssemblyConfig", "AssemblyError", "Placement", "Plan", "PortPreferences", "PortRequirements", "Ports",
-    "SolutionCache", "Step", "check_steps", "generate", "grid", "hollow_shell", "line", "plan", "write_outputs",
+    "AssemblyConfig", "AssemblyError", "Placement", "Plan", "PortPreferences", "Ports", "Step", "generate", "grid",
+    "hollow_shell", "line", "plan", "write_outputs",
 ]

@@ -34,6 +34,7 @@ def _stand_in_solve(spec):
 
 def main(console) -> None:
     import assembly
+    from assembly.cache import SolutionCache
     from bricks import ROTATIONS, BrickSpec, Ring
 
     ref = _reference()
@@ -68,7 +69,7 @@ def main(console) -> None:
             types = [(tube, r) for r in ROTATIONS[:3]]
         placements = assembly.grid(types, 10, 10, 10)
         expected = len({s.canonical()[0] for s in {p.spec for p in placements}})  # independent of the cache
-        cache = assembly.SolutionCache(_stand_in_solve)
+        cache = SolutionCache(_stand_in_solve)
         start = time.perf_counter()
         for p in placements:
             cache.get(p.spec)

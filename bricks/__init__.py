@@ -8,13 +8,13 @@
 No heavy imports here: numpy-free, so specs load fast everywhere.
 """
 
-from bricks.errors import LiquifabError, SpecError, field_path, validation_messages
+from bricks.errors import LiquifabError, SpecError
 from bricks.faces import Face
-from bricks.rotations import IDENTITY, MIRRORS, ROTATIONS, CubeRotation
+from bricks.rotations import ROTATIONS, CubeRotation
 from bricks.spec import NAMED_VOLUMES, BrickSpec, Ring, RingGeometry
-from bricks.units import MM3_PER_ML, ml_to_mm3, mm3_to_ml
+from bricks.units import ml_to_mm3, mm3_to_ml
 
 __all__ = [
-    "BrickSpec", "CubeRotation", "Face", "IDENTITY", "MIRRORS", "MM3_PER_ML", "NAMED_VOLUMES", "ROTATIONS",
-    "LiquifabError", "Ring", "RingGeometry", "SpecError", "field_path", "ml_to_mm3", "mm3_to_ml", "validation_messages",
+    "BrickSpec", "CubeRotation", "Face", "LiquifabError", "NAMED_VOLUMES", "ROTATIONS", "Ring", "RingGeometry",
+    "SpecError", "ml_to_mm3", "mm3_to_ml",
 ]

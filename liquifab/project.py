@@ -32,8 +32,8 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from assembly.config import AssemblyConfig
-from bricks import BrickSpec, Face, validation_messages
-from bricks.errors import LiquifabError, field_path
+from bricks import BrickSpec, Face
+from bricks.errors import LiquifabError, field_path, validation_messages
 from firmware_cfg.config import RigConfig
 from fixators.profiles import FixatorConfig, PrinterConfig
 from liquifab.compute import ComputeSettings

@@ -9,8 +9,8 @@ import pytest
 import trimesh
 
 import assembly
-from assembly import AssemblyConfig, AssemblyError, Placement, SolutionCache
-from assembly.cache import rotate_solution
+from assembly import AssemblyConfig, AssemblyError, Placement
+from assembly.cache import SolutionCache, rotate_solution
 from assembly.compat import check_compatibility
 from bricks import ROTATIONS, BrickSpec, Face, Ring
 from bricks.rotations import MIRRORS, CubeRotation

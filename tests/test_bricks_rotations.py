@@ -8,7 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bricks import IDENTITY, MIRRORS, ROTATIONS, BrickSpec, CubeRotation, Face, Ring
+from bricks import ROTATIONS, BrickSpec, CubeRotation, Face, Ring
+from bricks.rotations import IDENTITY, MIRRORS
 from tests.conftest import brick_specs
 
 

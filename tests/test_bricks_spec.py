@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from bricks import BrickSpec, Face, Ring, SpecError, field_path, validation_messages
+from bricks import BrickSpec, Face, Ring, SpecError
+from bricks.errors import field_path, validation_messages
 from bricks.units import ml_to_mm3, mm3_to_ml
 
 GOOD_RING = {"face": "+x", "r_in": 20.0, "r_out": 25.0}

@@ -41,7 +41,7 @@ def test_stage_writes_one_fixator_per_variant_and_a_placement_per_step(tmp_path)
     import numpy as np
     import trimesh
 
-    from assembly import SolutionCache
+    from assembly.cache import SolutionCache
     from liquifab.planning import plan_project
     from liquifab.stages import Context, available_stages
 
