@@ -13,10 +13,17 @@ parts behind this API live in ``assembly.compat`` (shared faces), ``assembly.pla
 ``assembly.collisions`` (fixator against cured bricks), ``assembly.outputs`` (files), ``assembly.cache``.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from assembly.config import AssemblyConfig, PortPreferences
 from assembly.errors import AssemblyError
-from assembly.layout import Placement, generate, grid, hollow_shell, line
-from assembly.planner import Plan, Ports, Step, plan
+
+if TYPE_CHECKING:
+    from assembly.layout import Placement, generate, grid, hollow_shell, line
+    from assembly.planner import Plan, Ports, Step, plan
 
 
 def write_outputs(*args, **kwargs):
@@ -30,3 +37,18 @@ __all__ = [
     "AssemblyConfig", "AssemblyError", "Placement", "Plan", "PortPreferences", "Ports", "Step", "generate", "grid",
     "hollow_shell", "line", "plan", "write_outputs",
 ]
+
+_LAZY = {
+    "Placement": "assembly.layout", "generate": "assembly.layout", "grid": "assembly.layout",
+    "hollow_shell": "assembly.layout", "line": "assembly.layout", "Plan": "assembly.planner", "Ports": "assembly.planner",
+    "Step": "assembly.planner", "plan": "assembly.planner",
+}
+"""Names loaded on first use: reading a project's ``[assembly]`` table needs only ``config`` (a shorter start-up)."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'assembly' has no attribute {name!r}")

@@ -274,12 +274,32 @@ class _Stuck(Exception):
         self.reasons = reasons
 
 
+def _outside(empty):
+    """The 6-connected region of ``empty`` cells (a 3D boolean array) that holds the corner cell ``[0, 0, 0]``,
+    grown one face-neighbour layer at a time (a lattice is small; scipy.ndimage would cost ~0.15 s to import)."""
+    import numpy as np
+
+    reached = np.zeros_like(empty)
+    reached[0, 0, 0] = empty[0, 0, 0]
+    while True:
+        grown = reached.copy()
+        for axis in range(3):
+            lo = [slice(None)] * 3
+            hi = [slice(None)] * 3
+            lo[axis], hi[axis] = slice(None, -1), slice(1, None)
+            grown[tuple(hi)] |= reached[tuple(lo)]
+            grown[tuple(lo)] |= reached[tuple(hi)]
+        grown &= empty
+        if np.array_equal(grown, reached):
+            return reached
+        reached = grown
+
+
 class _Grid:
     """Occupancy and outside-reachability of the bounding box grown by one cell, as flat byte arrays."""
 
     def __init__(self, lattice: Lattice):
         import numpy as np
-        from scipy import ndimage
 
         pos = np.array(lattice.positions, dtype=np.int64)
         self.lo = pos.min(axis=0) - 1
@@ -291,8 +311,7 @@ class _Grid:
         self.cell = [int(c) for c in (rel[:, 0] * sy + rel[:, 1]) * sz + rel[:, 2]]
         occ = np.zeros(self.dims, dtype=bool)
         occ[rel[:, 0], rel[:, 1], rel[:, 2]] = True
-        labels, _ = ndimage.label(~occ)  # 6-connected empty regions
-        self.initial_reached = (labels == labels[0, 0, 0]).ravel()
+        self.initial_reached = _outside(~occ).ravel()
         self.initial_occupied = occ.ravel()
 
     def unravel(self, cell: int) -> Position:

@@ -7,12 +7,21 @@ same in Python (:mod:`liquifab.api`).
     >>> job.write("out/ref")                                  # doctest: +SKIP
 """
 
-from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
-try:
-    __version__ = version("liquifab")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
+
+def __getattr__(name: str) -> Any:
+    # the version is read from the installed metadata on first use: importlib.metadata costs ~40 ms of start-up
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            value = version("liquifab")
+        except PackageNotFoundError:  # running from a source tree that is not installed
+            value = "0.0.0+unknown"
+        globals()["__version__"] = value
+        return value
+    raise AttributeError(f"module 'liquifab' has no attribute {name!r}")
 
 
 def load(path, console=None):

@@ -21,7 +21,6 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from liquifab import __version__
 from liquifab.cli_common import (
     EXIT_INTERRUPTED,
     EXIT_USER_ERROR,
@@ -189,6 +188,8 @@ def _stage_command(name: str) -> Callable[..., None]:
 
 def _version(value: bool) -> None:
     if value:
+        from liquifab import __version__
+
         typer.echo(f"liquifab {__version__}")
         raise typer.Exit()
 

@@ -20,14 +20,58 @@ named volumes, wall thickness, continuation in the circle radii ``continue_radii
 what only the tests and the bench use (the Surface Evolver harness).
 """
 
-from solver.gravity import Gravity
-from solver.newton import Interrupted
-from solver.problem import Circle, MeshError, Plane, Problem
-from solver.result import CLOSURE, INNER, OUTER, WETTED, SolveResult
+from __future__ import annotations
+
+import importlib
+import sys
+import types
+from typing import TYPE_CHECKING, Any
+
 from solver.settings import SolverSettings
-from solver.solve import solve
+
+if TYPE_CHECKING:
+    from solver.gravity import Gravity
+    from solver.newton import Interrupted
+    from solver.problem import Circle, MeshError, Plane, Problem
+    from solver.result import CLOSURE, INNER, OUTER, WETTED, SolveResult
+    from solver.solve import solve
 
 __all__ = [
     "CLOSURE", "Circle", "Gravity", "INNER", "Interrupted", "MeshError", "OUTER", "Plane", "Problem", "SolveResult",
     "SolverSettings", "WETTED", "solve",
 ]
+
+_LAZY = {
+    "Gravity": "solver.gravity", "Interrupted": "solver.newton", "Circle": "solver.problem",
+    "MeshError": "solver.problem", "Plane": "solver.problem", "Problem": "solver.problem", "CLOSURE": "solver.result",
+    "INNER": "solver.result", "OUTER": "solver.result", "WETTED": "solver.result", "SolveResult": "solver.result",
+}
+"""Names loaded on first use: a project file reads ``SolverSettings`` (pydantic only) and must not pay for NumPy
+and SciPy (~0.5 s of start-up for ``liquifab check`` and ``--help``)."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'solver' has no attribute {name!r}")
+
+
+class _SolverPackage(types.ModuleType):
+    """``solver.solve`` is both a submodule and the function exported here. The import system sets the package's
+    attribute to the submodule when it first loads it; this property keeps the attribute the function (as the
+    eager ``from solver.solve import solve`` did), and the submodule stays reachable as ``solver.solve`` in
+    ``sys.modules`` (``from solver.solve import wall_thickness``)."""
+
+    @property
+    def solve(self):
+        return importlib.import_module("solver.solve").solve
+
+    @solve.setter
+    def solve(self, value) -> None:
+        if not isinstance(value, types.ModuleType):
+            raise AttributeError("solver.solve is the solver's entry point; patch solver.solve.solve instead")
+
+
+sys.modules[__name__].__class__ = _SolverPackage

@@ -372,3 +372,17 @@ def test_voxel_cells_from_csv_and_npy(tmp_path):
         assembly.generate(config.model_copy(update={"cells_file": "bad.csv"}), {"ref": ref}, base_dir=tmp_path)
     with pytest.raises(AssemblyError, match=r"cell \(0, 0, 0\) has type 'A', which is not in the legend \(keys: 1\)"):
         assembly.generate(config.model_copy(update={"cells_file": "cells.csv"}), {"ref": ref}, base_dir=tmp_path)
+
+
+def test_outside_region_matches_scipy_label():
+    """The planner's flood fill of the empty cells reachable from outside, against scipy.ndimage.label (the peer)."""
+    from scipy import ndimage
+
+    from assembly.planner import _outside
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        occupied = rng.random(tuple(rng.integers(3, 9, size=3))) < rng.random() * 0.7
+        occupied[0] = False  # the planner's grid is padded by one empty layer
+        labels, _ = ndimage.label(~occupied)
+        assert np.array_equal(_outside(~occupied), labels == labels[0, 0, 0])
