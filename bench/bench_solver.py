@@ -157,8 +157,9 @@ def _run_cli(case: str) -> dict:
         toml.write_text(_toml(spec))
         out_dir = Path(tmp) / "out"
         argv = [sys.executable, "-m", "liquifab", "solve", str(toml), "-o", str(out_dir)]
+        env = {**os.environ, "LIQUIFAB_CACHE": "off"}  # a solve, not an answer from an earlier run's cache
         started = time.perf_counter()
-        proc = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=PROCESS_TIMEOUT_S)
+        proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=PROCESS_TIMEOUT_S)
         wall = time.perf_counter() - started
         solution = out_dir / "solution.json"
         if not solution.exists():

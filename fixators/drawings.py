@@ -44,14 +44,21 @@ SMALL_TEXT_MM = 2.5
 """Height of notes and title-block labels on the sheet."""
 VIEW_GAP_MM = 40.0
 """Room between and around the views on the sheet, for the stacked dimensions (paper mm)."""
+STACK_GAP_MM = 15.0
+"""Room between two views stacked in one column of the sheet (paper mm): the lower view's title and a margin (the
+views' own extents already hold their dimensions)."""
 DIM_STEP_MM = 9.0
 """Spacing of stacked dimension lines on the sheet (paper mm): two text heights and a gap."""
+DIM_TEXT_GAP_MM = 5.0
+"""Room beyond the text of the outermost stacked dimension of a side (paper mm): ``dimgap`` and a margin that
+keeps it off the view's title."""
 DIA_TEXT_ROOM_MM = 28.0
 """Room beside a view for the text of its diameter dimensions, which sits outside the circle (paper mm)."""
 STANDARD_SCALES = (5.0, 2.0, 1.0, 0.5, 0.2, 0.1)
 """ISO 5455 scales tried, largest first: the first that fits both views and their dimensions is used."""
 XDATA_APP = "LIQUIFAB"
-"""Registered application name of the XDATA on every DIMENSION: (1000, name), (1040, nominal), (1040, tolerance)."""
+"""Registered application name of the XDATA on every DIMENSION: (1000, name), (1040, nominal), (1040, tolerance),
+(1000, fit: ``"<class>: what it mates with"``, :data:`FIT_CLASSES`)."""
 GENERAL_TOLERANCE_FACTOR = 2.0
 """Dimensions without their own tolerance hold ± this many times the printer's ``tolerance_mm`` (non-critical
 features: a looser general tolerance than the pinning radii and the gland, which hold the printer's own)."""
@@ -69,7 +76,8 @@ class Dimension:
 
     ``kind`` ``"hdia"`` / ``"vlin"``: a linear dimension between ``p1`` and ``p2`` (horizontal diameter across the
     axis, vertical height); ``"dia"``: a diameter dimension of the circle at ``p1`` with radius ``value / 2``
-    drawn at ``angle_deg``. ``tolerance`` ± mm; ``fit`` says what the feature mates with or why it is critical."""
+    drawn at ``angle_deg``. ``tolerance`` ± mm; ``fit`` is ``"<class>: what it mates with or why it is critical"``
+    with a class of :data:`FIT_CLASSES`."""
 
     name: str
     kind: str
@@ -193,7 +201,11 @@ def _local(part, lay):
         plane = face_plane(ring.geo.face, 0.0, lay.half, ring.uv)
     else:
         plane = face_plane(part.face, lay.c, lay.half)
-    return plane.to_local_coords(part.solid)
+    # a located view of the same B-rep: Plane.to_local_coords deep-copies the shape (~2 s for a ring)
+    from build123d import Shape
+    from build123d.topology.shape_core import downcast
+
+    return Shape.cast(downcast(part.solid.wrapped.Moved(plane.location.inverse().wrapped)))
 
 
 def _ring_dimensions(lay, ring, tol: float, general: float) -> list[Dimension]:
@@ -202,27 +214,27 @@ def _ring_dimensions(lay, ring, tol: float, general: float) -> list[Dimension]:
     datum = ring.c + ring.s
     hole = lay.fastener["clearance_hole_mm"]
     dims = [
-        Dimension("r_in", "hdia", "section", 2 * ring.r_in, tol, "pinning edge (knife) in the cube-face plane",
+        Dimension("r_in", "hdia", "section", 2 * ring.r_in, tol, "pinning: edge (knife) in the cube-face plane",
                   (-ring.r_in, 0.0), (ring.r_in, 0.0), side=-1),
-        Dimension("r_out", "hdia", "section", 2 * ring.r_out, tol, "pinning edge (knife) in the cube-face plane",
+        Dimension("r_out", "hdia", "section", 2 * ring.r_out, tol, "pinning: edge (knife) in the cube-face plane",
                   (-ring.r_out, 0.0), (ring.r_out, 0.0), side=-1),
         Dimension("spigot", "hdia", "section", 2 * ring.r_spigot, tol,
-                  f"clearance fit in panel seat Ø{2 * ring.r_hole:.2f} ({clr:g} mm per side)",
+                  f"clearance: in panel seat Ø{2 * ring.r_hole:.2f} ({clr:g} mm per side)",
                   (-ring.r_spigot, ring.c), (ring.r_spigot, ring.c), side=1),
         Dimension("datum_height", "vlin", "section", datum, tol,
-                  "pinning plane to the tab underside (axial datum on the panel)",
+                  "pinning: plane to the tab underside (axial datum on the panel)",
                   (ring.r_spigot, 0.0), (ring.r_spigot, datum), side=1, diameter=False),
-        Dimension("height", "vlin", "section", ring.height, general, "overall",
+        Dimension("height", "vlin", "section", ring.height, general, "general: overall",
                   (-ring.r_spigot, 0.0), (-ring.r_spigot, ring.height), side=-1, diameter=False),
-        Dimension("screw_hole", "dia", "top", hole, general, f"clearance for {lay.config.fastener} (ISO 273 medium)",
+        Dimension("screw_hole", "dia", "top", hole, general, f"screw: clearance for {lay.config.fastener} (ISO 273 medium)",
                   _polar(ring.r_screw, ring.screw_angles[0]), angle_deg=ring.screw_angles[0] + 45.0),
-        Dimension("screw_circle", "dia", "top", 2 * ring.r_screw, general, "screw circle; inserts in the panel",
+        Dimension("screw_circle", "dia", "top", 2 * ring.r_screw, general, "general: screw circle; inserts in the panel",
                   (0.0, 0.0), angle_deg=ring.screw_angles[0]),
     ]
     if ring.plug:
         g = ring.gland
         dims.append(Dimension("seal_bore", "hdia", "section", 2 * ring.r_seal, tol,
-                              f"O-ring bore for {g.dash}: {g.squeeze_min:.0%}–{g.squeeze_max:.0%} squeeze over ±{tol:g}",
+                              f"sliding: O-ring bore for {g.dash}: {g.squeeze_min:.0%}–{g.squeeze_max:.0%} squeeze over ±{tol:g}",
                               (-ring.r_seal, datum), (ring.r_seal, datum), side=1))
     return dims
 
@@ -240,16 +252,16 @@ def _plug_dimensions(lay, ring, with_inflation: bool, tol: float, general: float
     clr = lay.printer.clearance_mm
     return [
         Dimension("body", "hdia", "section", 2 * d.body_r, tol,
-                  f"sliding fit in seal bore Ø{2 * ring.r_seal:.2f} ({clr:g} mm per side)",
+                  f"sliding: in seal bore Ø{2 * ring.r_seal:.2f} ({clr:g} mm per side)",
                   (-d.body_r, d.bottom), (d.body_r, d.bottom), side=-1),
         Dimension("groove", "hdia", "section", 2 * d.groove_r, tol,
-                  f"gland of {g.dash} ({g.id_mm:g} x {g.cord_mm:g}): stretch {g.stretch:.0%}, fill ≤ {g.fill_max:.0%}",
+                  f"sliding: gland of {g.dash} ({g.id_mm:g} x {g.cord_mm:g}): stretch {g.stretch:.0%}, fill ≤ {g.fill_max:.0%}",
                   (-d.groove_r, d.groove_z0), (d.groove_r, d.groove_z0), side=-1),
-        Dimension("groove_width", "vlin", "section", d.groove_width, tol, f"gland width of {g.dash}",
+        Dimension("groove_width", "vlin", "section", d.groove_width, tol, f"sliding: gland width of {g.dash}",
                   (d.groove_r, d.groove_z0), (d.groove_r, d.groove_z0 + d.groove_width), side=1, diameter=False),
-        Dimension("cap", "hdia", "section", 2 * d.cap_r, general, "rests on the ring top (axial stop)",
+        Dimension("cap", "hdia", "section", 2 * d.cap_r, general, "general: rests on the ring top (axial stop)",
                   (-d.cap_r, d.top + d.cap_t), (d.cap_r, d.top + d.cap_t), side=1),
-        Dimension("length", "vlin", "section", d.top + d.cap_t - d.bottom, general, "overall",
+        Dimension("length", "vlin", "section", d.top + d.cap_t - d.bottom, general, "general: overall",
                   (-d.cap_r, d.bottom), (-d.cap_r, d.top + d.cap_t), side=-1, diameter=False),
     ]
 
@@ -262,20 +274,22 @@ def _panel_dimensions(lay, face, view: View, tol: float, general: float) -> list
 
     depth = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
     dims = [
-        Dimension("width_u", "hdia", "top", x1 - x0, general, "outline", (x0, y0), (x1, y0), side=-1, diameter=False),
-        Dimension("width_v", "vlin", "top", y1 - y0, general, "outline", (x1, y0), (x1, y1), side=1, diameter=False),
-        Dimension("thickness", "vlin", "section", lay.s, general, "inner face on the bed; ring tabs seat on the outer face",
-                  (x1, 0.0), (x1, lay.s), side=1, diameter=False),
+        Dimension("width_u", "hdia", "top", x1 - x0, general, "general: outline", (x0, y0), (x1, y0), side=-1, diameter=False),
+        Dimension("width_v", "vlin", "top", y1 - y0, general, "general: outline", (x1, y0), (x1, y1), side=1, diameter=False),
+        Dimension("thickness", "vlin", "section", lay.s, general,
+                  "general: inner face on the bed; ring tabs seat on the outer face", (x1, 0.0), (x1, lay.s), side=1,
+                  diameter=False),
     ]
-    rings = [r for r in lay.rings if r.geo.face == face]
+    # the seats on this panel (a piece of a split panel holds only the seats inside its outline)
+    rings = [r for r in lay.rings if r.geo.face == face and x0 < r.uv[0] < x1 and y0 < r.uv[1] < y1]
     for k, r in enumerate(rings):
         dims.append(Dimension(f"seat_{k}", "dia", "top", 2 * r.r_hole, tol,
-                              f"ring seat: clearance fit on spigot Ø{2 * r.r_spigot:.2f} "
+                              f"clearance: ring seat on spigot Ø{2 * r.r_spigot:.2f} "
                               f"({lay.printer.clearance_mm:g} mm per side)", r.uv, angle_deg=135.0))
     if rings:
         r = rings[0]
         dims.append(Dimension("insert_hole", "dia", "top", fast["insert_hole_mm"], general,
-                              f"heat-set insert {fast['insert_outer_mm']:g} x {fast['insert_length_mm']:g}, hole "
+                              f"insert: heat-set insert {fast['insert_outer_mm']:g} x {fast['insert_length_mm']:g}, hole "
                               f"{depth:g} deep", _polar_at(r.uv, r.r_screw, r.screw_angles[0]),
                               angle_deg=r.screw_angles[0] + 45.0))
     return dims
@@ -284,6 +298,112 @@ def _panel_dimensions(lay, face, view: View, tol: float, general: float) -> list
 def _polar_at(centre, r: float, deg: float) -> tuple[float, float]:
     x, y = _polar(r, deg)
     return (_r(centre[0] + x), _r(centre[1] + y))
+
+
+FITTING_VIEW_MARGIN_MM = 2.0
+"""Room around the fitting's pocket (and below its base, for the channel's end) in the fitting's section view."""
+FITTING_VIEW_BELOW_MM = 3.0
+"""How far below the fitting's base the section B–B reaches (the channel arriving at it)."""
+FIT_CLASSES = {"pinning": "critical: the liquid's contact line pins here",
+               "clearance": "clearance fit between printed parts ({clr:g} mm per side)",
+               "sliding": "sliding fit with an O-ring seal ({clr:g} mm per side)",
+               "screw": "ISO 273 medium clearance for the screw",
+               "insert": "heat-set insert: interference, the insert melts into the hole",
+               "luer": "ISO 80369-7 female Luer lock, 6 % taper (mates a male Luer)",
+               "barb": "hose barb: interference with the hose ID ({hose:g} mm)",
+               "general": "general tolerance"}
+"""The fit classes of the drawings (instead of one global clearance): each critical dimension names one, and the
+sheet's notes list the classes it uses with the class's meaning for this printer."""
+
+
+def fitting_axis(part, lay) -> tuple[float, float, float] | None:
+    """(x, y, z of the base) of the recessed fitting a part carries, in the part's local frame (the ring's frame:
+    origin on the ring centre in the cube-face plane, z outward), or None: the inlet ring carries the inlet fitting
+    on its boss, a plug with the inflation port carries it on its axis on top of its cap.
+
+        >>> fitting_axis(fixator.part("plug_inflation_px0"), fixator.layout)     # doctest: +SKIP
+        (0.0, 0.0, 26.5)
+    """
+    from fixators.geometry import CAP_THICKNESS_MM
+
+    if part.ring is None:
+        return None
+    ring = lay.ring(part.ring)
+    if part.role.startswith("ring") and ring.inlet and ring.boss_angle is not None:
+        x, y = _polar(ring.r_boss, ring.boss_angle)
+        return (x, y, _r(ring.c + ring.s + ring.f))
+    if part.role.startswith("plug") and "inflation" in part.role:
+        return (0.0, 0.0, _r(ring.height + CAP_THICKNESS_MM))
+    return None
+
+
+def fitting_view(local_solid, axis: tuple[float, float, float], lay) -> View:
+    """Section B–B: the part cut by the plane through the fitting's axis (parallel to x), cropped to the fitting
+    and its pocket, in coordinates across the axis (x = 0 on it) and the part's z."""
+    import build123d as bd
+
+    from fixators.layout import fitting_pocket_radius, fitting_recess
+
+    x0, y0, base = axis
+    half = fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm + FITTING_VIEW_MARGIN_MM
+    z0, z1 = base - FITTING_VIEW_BELOW_MM, base + fitting_recess(lay.config) + FITTING_VIEW_MARGIN_MM
+    moved = bd.Pos(-x0, -y0, 0.0) * local_solid
+    crop = bd.Pos(0.0, 0.0, z0) * bd.Box(2 * half, 2 * half, z1 - z0, align=(bd.Align.CENTER, bd.Align.CENTER,
+                                                                                bd.Align.MIN))
+    view = section_view(moved & crop)
+    return View("fitting", "SECTION B-B (FITTING)", view.lines, view.circles, view.polylines)
+
+
+def _fitting_dimensions(lay, axis, tol: float, general: float) -> list[Dimension]:
+    """The recessed fitting in section B–B: boss, bore (Luer mouth or barb channel), barb crest and stem, pocket,
+    boss length (flush with the part's outer face) and the Luer bore's depth."""
+    from fixators.geometry import BARB_LENGTH_MM, BARB_POSITIONS_MM, LUER_BORE_DEPTH_MM, LUER_MOUTH_D_MM
+    from fixators.layout import LUER_BOSS_R_MM, barb_bore_radius, barb_radii, fitting_pocket_radius, fitting_recess
+
+    base = axis[2]
+    h = fitting_recess(lay.config)
+    tip = base + h
+    pocket = fitting_pocket_radius(lay.config, lay.printer)
+    dims = [Dimension("fitting_pocket", "hdia", "fitting", 2 * pocket, general, "general: pocket around the fitting",
+                      (-pocket, tip), (pocket, tip), side=1)]
+    if lay.config.fitting == "luer-lock":
+        mouth = LUER_MOUTH_D_MM / 2
+        return dims + [
+            Dimension("fitting_boss", "hdia", "fitting", 2 * LUER_BOSS_R_MM, tol, "luer: female Luer boss",
+                      (-LUER_BOSS_R_MM, base + h / 2), (LUER_BOSS_R_MM, base + h / 2), side=-1),
+            Dimension("fitting_bore", "hdia", "fitting", LUER_MOUTH_D_MM, tol, "luer: bore at the mouth",
+                      (-mouth, tip), (mouth, tip), side=1),
+            Dimension("fitting_length", "vlin", "fitting", h, general, "general: boss tip flush with the outer face",
+                      (LUER_BOSS_R_MM, base), (LUER_BOSS_R_MM, tip), side=1, diameter=False),
+            Dimension("fitting_bore_depth", "vlin", "fitting", LUER_BORE_DEPTH_MM, tol, "luer: taper length",
+                      (-mouth, tip - LUER_BORE_DEPTH_MM), (-mouth, tip), side=-1, diameter=False),
+        ]
+    channel = lay.config.inflation_channel_diameter_mm / 2 if axis[:2] == (0.0, 0.0) else \
+        lay.config.inlet_channel_diameter_mm / 2
+    stem, crest = barb_radii(lay.config, lay.printer)
+    bore = barb_bore_radius(lay.config, lay.printer, channel)
+    crest_z = tip - BARB_POSITIONS_MM[0] - BARB_LENGTH_MM
+    return dims + [
+        Dimension("fitting_crest", "hdia", "fitting", 2 * crest, tol, "barb: crest", (-crest, crest_z), (crest, crest_z),
+                  side=-1),
+        Dimension("fitting_stem", "hdia", "fitting", 2 * stem, tol, "barb: stem (root) under the hose",
+                  (-stem, tip), (stem, tip), side=1),
+        Dimension("fitting_bore", "hdia", "fitting", 2 * bore, general, "general: channel through the barb",
+                  (-bore, tip), (bore, tip), side=1),
+        Dimension("fitting_length", "vlin", "fitting", h, general, "general: barb tip flush with the outer face",
+                  (stem, base), (stem, tip), side=1, diameter=False),
+    ]
+
+
+def _fit_notes(dims, lay) -> tuple[str, ...]:
+    """One note line per fit class the sheet's dimensions use (:data:`FIT_CLASSES`)."""
+    used = []
+    for d in dims:
+        key = d.fit.split(":")[0] if ":" in d.fit else ""
+        if key in FIT_CLASSES and key not in used and key != "general":
+            used.append(key)
+    clr, hose = lay.printer.clearance_mm, lay.config.hose_inner_diameter_mm
+    return tuple(f"Fit {key}: {FIT_CLASSES[key].format(clr=clr, hose=hose)}." for key in used)
 
 
 def part_sheet(part, lay, variant: str, quantity: int = 1) -> Sheet:
@@ -296,7 +416,7 @@ def part_sheet(part, lay, variant: str, quantity: int = 1) -> Sheet:
     general = GENERAL_TOLERANCE_FACTOR * tol
     local = _local(part, lay)
     top = top_view(local)
-    if part.role == "panel":
+    if part.role.startswith("panel"):
         rings = [r for r in lay.rings if r.geo.face == part.face]
         section = section_view(local, rings[0].uv[1] if rings else 0.0)
         dims = _panel_dimensions(lay, part.face, top, tol, general)
@@ -305,13 +425,18 @@ def part_sheet(part, lay, variant: str, quantity: int = 1) -> Sheet:
         ring = lay.ring(part.ring)
         dims = (_plug_dimensions(lay, ring, "inflation" in part.role, tol, general) if part.role.startswith("plug")
                 else _ring_dimensions(lay, ring, tol, general))
+    views = (top, section)
+    axis = fitting_axis(part, lay)
+    if axis is not None:
+        views += (fitting_view(local, axis, lay),)
+        dims = dims + _fitting_dimensions(lay, axis, tol, general)
     notes = (f"Tolerances: pinning radii, seats and gland ±{tol:g} mm (printer tolerance); others ±{general:g} mm.",
              f"Print: {part.bed_face}; no support. Fits: clearance {lay.printer.clearance_mm:g} mm per side.",
              (f"Marking: '{part.marking.text}' debossed {MARK_DEPTH_MM:g} mm, {part.marking.size:g} mm bold, on the "
               f"{part.marking.face}." if part.marking is not None else "Marking: no room on a non-functional face."),
-             f"Role: {part.role}.")
+             f"Role: {part.role}.") + _fit_notes(dims, lay)
     return Sheet(part=part.name, part_number=part_number(variant, part.name), revision=REVISION,
-                 material=part.material, quantity=quantity, role=part.role, views=(top, section),
+                 material=part.material, quantity=quantity, role=part.role, views=views,
                  dimensions=tuple(dims), notes=notes, general_tolerance_mm=general)
 
 
@@ -328,27 +453,63 @@ def fixator_sheets(fixator, variant: str) -> tuple[Sheet, ...]:
 def _extent(view: View, dims: list[Dimension], scale: float) -> tuple[float, float, float, float]:
     """Bounds of a view in model mm, grown by the room its stacked dimensions take on the sheet."""
     x0, y0, x1, y1 = view.bounds()
-    room = (DIM_STEP_MM * (1 + sum(1 for d in dims if d.kind != "dia")) / 2 + TEXT_MM) / scale
+
+    even = (DIM_STEP_MM * (1 + sum(1 for d in dims if d.kind != "dia")) / 2 + TEXT_MM) / scale  # half each side
+
+    def room(kind: str, side: int) -> float:  # the side's stacked dimension lines, the last one's text beyond them
+        stacked = DIM_STEP_MM * sum(1 for d in dims if d.kind == kind and d.side == side) + TEXT_MM + DIM_TEXT_GAP_MM
+        return max(even, stacked / scale)
+
     leader = DIA_TEXT_ROOM_MM / scale if any(d.kind == "dia" for d in dims) else 0.0
-    return x0 - room - leader, y0 - room, x1 + room + leader, y1 + room + leader
+    return (x0 - room("vlin", -1) - leader, y0 - room("hdia", -1), x1 + room("vlin", 1) + leader,
+            y1 + room("hdia", 1) + leader)
 
 
 def choose_scale(sheet: Sheet) -> float:
-    """The largest of :data:`STANDARD_SCALES` at which both views and their dimensions fit the drawing area
-    beside the title block.
+    """The largest of :data:`STANDARD_SCALES` at which the views and their dimensions fit the drawing area beside
+    the title block (:func:`_arrangement`).
 
         >>> choose_scale(part_sheet(fixator.part("ring_px0"), fixator.layout, "v1"))   # doctest: +SKIP
         1.0
     """
-    width = SHEET_MM[0] - 2 * BORDER_MM
-    height = SHEET_MM[1] - 2 * BORDER_MM - TITLE_BLOCK_MM[1]
     for scale in STANDARD_SCALES:
-        boxes = [_extent(v, [d for d in sheet.dimensions if d.view == v.name], scale) for v in sheet.views]
-        w = sum(b[2] - b[0] for b in boxes) * scale + VIEW_GAP_MM * (len(boxes) - 1)
-        h = max(b[3] - b[1] for b in boxes) * scale
-        if w <= width and h <= height:
+        if _arrangement(sheet, scale) is not None:
             return scale
     return STANDARD_SCALES[-1]
+
+
+def _arrangement(sheet: Sheet, scale: float, force: bool = False):
+    """Where each view goes at ``scale``: ``[(view, box, dx, dy)]`` (model mm; ``box`` from :func:`_extent`, the
+    view drawn shifted by ``(dx, dy)``), or None when the views do not fit the drawing area beside the title block
+    (``force``: place them anyway). The views fill columns left to right, each stacked top-down while it fits the
+    area's height; the columns are centred on the area."""
+    k = 1.0 / scale
+    gap, vgap = VIEW_GAP_MM * k, STACK_GAP_MM * k
+    area_x0, area_w = BORDER_MM * k, (SHEET_MM[0] - 2 * BORDER_MM) * k
+    area_y0 = (BORDER_MM + TITLE_BLOCK_MM[1]) * k
+    area_h = (SHEET_MM[1] - 2 * BORDER_MM - TITLE_BLOCK_MM[1] - 2 * TEXT_MM) * k  # room for the top view's title
+    columns: list[list] = []
+    for view in sheet.views:
+        box = _extent(view, [d for d in sheet.dimensions if d.view == view.name], scale)
+        height = sum(b[3] - b[1] + vgap for _, b in columns[-1]) + box[3] - box[1] if columns else math.inf
+        if height <= area_h:
+            columns[-1].append((view, box))
+        else:
+            columns.append([(view, box)])
+    widths = [max(b[2] - b[0] for _, b in col) for col in columns]
+    heights = [sum(b[3] - b[1] for _, b in col) + vgap * (len(col) - 1) for col in columns]
+    total = sum(widths) + gap * (len(columns) - 1)
+    if not force and (total > area_w or max(heights) > area_h):
+        return None
+    placed = []
+    x = area_x0 + (area_w - total) / 2
+    for col, width, height in zip(columns, widths, heights, strict=True):
+        top = area_y0 + (area_h + height) / 2
+        for view, box in col:
+            placed.append((view, box, x + (width - (box[2] - box[0])) / 2 - box[0], top - box[3]))
+            top -= box[3] - box[1] + vgap
+        x += width + gap
+    return placed
 
 
 def scale_label(scale: float) -> str:
@@ -407,7 +568,8 @@ def _draw_dimensions(msp, dims: list[Dimension], box, dx: float, dy: float, k: f
             dim = msp.add_linear_dim(base=base, p1=p1, p2=p2, angle=angle, text=_dim_text(d), override=override,
                                      dxfattribs=attribs)
         dim.render()
-        dim.dimension.set_xdata(XDATA_APP, [(1000, d.name), (1040, round(d.value, 4)), (1040, d.tolerance)])
+        dim.dimension.set_xdata(XDATA_APP, [(1000, d.name), (1040, round(d.value, 4)), (1040, d.tolerance),
+                                            (1000, d.fit[:250])])
 
 
 def _text(msp, text: str, x: float, y: float, height: float) -> None:
@@ -456,18 +618,10 @@ def sheet_document(sheet: Sheet, index: int = 1, count: int = 1):
     msp.add_lwpolyline([(BORDER_MM * k, BORDER_MM * k), (W - BORDER_MM * k, BORDER_MM * k),
                         (W - BORDER_MM * k, H - BORDER_MM * k), (BORDER_MM * k, H - BORDER_MM * k)], close=True,
                        dxfattribs={"layer": "FRAME"})
-    boxes = [_extent(v, [d for d in sheet.dimensions if d.view == v.name], scale) for v in sheet.views]
-    area_x0, area_x1 = BORDER_MM * k, W - BORDER_MM * k
-    area_y0, area_y1 = (BORDER_MM + TITLE_BLOCK_MM[1]) * k, H - BORDER_MM * k
-    total = sum(b[2] - b[0] for b in boxes) + VIEW_GAP_MM * k * (len(boxes) - 1)
-    x = area_x0 + (area_x1 - area_x0 - total) / 2
-    for view, box in zip(sheet.views, boxes, strict=True):
-        dx = x - box[0]
-        dy = (area_y0 + area_y1) / 2 - (box[1] + box[3]) / 2
+    for view, box, dx, dy in _arrangement(sheet, scale, force=True):
         _draw_view(msp, view, dx, dy)
         _draw_dimensions(msp, [d for d in sheet.dimensions if d.view == view.name], view.bounds(), dx, dy, k)
-        _text(msp, view.title, x, box[3] + dy, TEXT_MM * k)
-        x += box[2] - box[0] + VIEW_GAP_MM * k
+        _text(msp, view.title, box[0] + dx, box[3] + dy, TEXT_MM * k)
     _title_block(msp, sheet, scale, k, index, count)
     doc.header["$LIMMIN"] = (0.0, 0.0)
     doc.header["$LIMMAX"] = (W, H)
@@ -628,11 +782,21 @@ def pdf_bytes(contents: list[bytes]) -> bytes:
     return bytes(out)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+OUTPUT_FILE_MODE = 0o644
+"""Permissions of the files written atomically: readable by everyone, as the stage's other outputs."""
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and one rename: a reader sees the old
+    file or the whole new one.
+
+        >>> atomic_write(Path("out/drawings/drawings.pdf"), pdf)   # doctest: +SKIP
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
+            os.fchmod(handle.fileno(), OUTPUT_FILE_MODE)  # mkstemp makes it 0600
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -655,10 +819,10 @@ def write_drawings(directory: Path, fixator, variant: str | None = None) -> list
         svg_text, page = render_sheet(doc)
         for suffix, data in ((".dxf", _dxf_bytes(doc)), (".svg", svg_text)):
             path = directory / f"{sheet.part}{suffix}"
-            _atomic_write(path, data)
+            atomic_write(path, data)
             written.append(path)
         pages.append(page)
     pdf_path = directory / "drawings.pdf"
-    _atomic_write(pdf_path, pdf_bytes(pages))
+    atomic_write(pdf_path, pdf_bytes(pages))
     written.append(pdf_path)
     return written
