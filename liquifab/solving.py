@@ -57,8 +57,10 @@ def brick_levels(spec: BrickSpec, settings: SolverSettings) -> int:
     return max(1, 1 + math.ceil(math.log2(coarse / finest) - 1e-9)) if finest < coarse else 1
 
 
-def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volume: float | None = None):
-    """The coarse starting problem for a brick (shell or sheet model) at ``volume`` (None: free)."""
+def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volume: float | None = None,
+                  inset_fraction: float = shapes.INSET_FRACTION):
+    """The coarse starting problem for a brick (shell or sheet model) at ``volume`` (None: free); the inset box
+    at ``inset_fraction`` (``solver.shapes.box_rings``; :func:`start_problems` uses thinner ones)."""
     settings = settings or SolverSettings()
     rings = []
     for ring in spec.ring_geometries():
@@ -66,14 +68,28 @@ def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volum
             rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r_in, ring.r_out))
         else:
             rings.append(shapes.BoxRing(ring.center, ring.normal, ring.u_axis, ring.r))
-    problem = shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=coarse_edge(spec))
+    problem = shapes.box_rings(spec.size, rings, model=spec.model, volume=volume, edge=coarse_edge(spec),
+                               inset_fraction=inset_fraction)
     return replace(problem, gravity=settings.gravity())  # [solver] density mismatch (solver.gravity); None: weightless
+
+
+def start_problems(spec: BrickSpec, settings: SolverSettings, volume: float | None) -> tuple:
+    """The further first-level starts of a brick (``solver.solve.solve(..., starts=...)``): its box start with
+    the thinner insets of ``solver.shapes.THIN_INSET_FRACTIONS``, at ``volume``."""
+    return tuple(brick_problem(spec, settings, volume=volume, inset_fraction=f) for f in shapes.THIN_INSET_FRACTIONS)
 
 
 def _ring_margin(spec: BrickSpec) -> float:
     """Distance from the pinning circles within which the wall is set by the rings, not the volume."""
     thickness = [r.thickness for r in spec.rings if r.thickness > 0]
     return max(thickness) if thickness else spec.size / 20.0
+
+
+CLOSING_RTOL = 1e-3
+"""Bracket of the closing volume for ``volume = "closing"`` / ``"uniform"`` (``solver.solve.closing_volume``)."""
+CLOSING_HINT_RTOL = 1e-2
+"""... and for the closing volume a refusal names ("about … mm³"): three bisection solves fewer (~1 s of a
+refusal), and the number is a hint about a coarse mesh, not a result."""
 
 
 @dataclass(frozen=True)
@@ -92,7 +108,8 @@ def search_start_volume(spec: BrickSpec, problem) -> float:
 
 
 def named_volumes(spec: BrickSpec, settings: SolverSettings | None = None, *, uniform: bool = True,
-                  progress: Callable[[str, dict], None] | None = None) -> NamedVolumes:
+                  progress: Callable[[str, dict], None] | None = None,
+                  closing_rtol: float = CLOSING_RTOL) -> NamedVolumes:
     """The closing volume (and, with ``uniform``, the uniform-thickness volume) of a shell brick, by
     continuation on the coarse mesh. Raises ValueError when no closing volume is found.
 
@@ -100,7 +117,8 @@ def named_volumes(spec: BrickSpec, settings: SolverSettings | None = None, *, un
         >>> round(found.closing)                            # doctest: +SKIP
     """
     problem = brick_problem(spec, settings)
-    closing, state = closing_volume(problem, start_volume=search_start_volume(spec, problem), progress=progress)
+    closing, state = closing_volume(problem, start_volume=search_start_volume(spec, problem), progress=progress,
+                                    relative_tolerance=closing_rtol)
     if not uniform:
         return NamedVolumes(closing, None, state)
     volume, uniform_state = uniform_volume(replace(problem, vertices=state[0], faces=state[1]), closing=closing,
@@ -213,7 +231,7 @@ def _solve_canonical(spec: BrickSpec, settings: SolverSettings, progress, should
     target, named, problem = _named_target(spec, settings, problem, progress)
     levels = brick_levels(spec, settings)
     result = solve(replace(problem, volume=target), settings, levels=levels, progress=progress,
-                   should_stop=should_stop)
+                   should_stop=should_stop, starts=lambda: start_problems(spec, settings, target))
     first_failed = not result.converged and len(result.levels) == 1 and not result.levels[0]["converged"]
     if first_failed and not (result.thickness_min is not None and result.thickness_min < 0):
         start, note = _continued_start(spec, settings, problem, target, should_stop)
@@ -237,7 +255,7 @@ def _closing_hint(spec: BrickSpec, settings: SolverSettings, target: float) -> s
     """What a refusal says about the closing volume: computed on the coarse mesh, and compared with
     ``target`` (below it, or not: then no start found the shell that exists)."""
     try:
-        closing = named_volumes(spec, settings, uniform=False).closing
+        closing = named_volumes(spec, settings, uniform=False, closing_rtol=CLOSING_HINT_RTOL).closing
     except ValueError:
         return "; no closing volume found on the coarse mesh either"
     if target < closing:

@@ -80,6 +80,8 @@ class _Mesh:
         self.free_label = {int(k): v > 0 for k, v in zip(problem.face_labels, problem.tension)}
         self.circles = problem.circles
         self.vf: list[set[int]] = [set() for _ in self.V]
+        self.clock = 0  # edits so far; version[v]: the clock at the last edit touching v (its place or faces)
+        self.version = [0] * len(self.V)
         for i, f in enumerate(self.F):
             for v in f:
                 self.vf[v].add(i)
@@ -109,6 +111,17 @@ class _Mesh:
     def length(self, a: int, b: int) -> float:
         return _distance(self.V[a], self.V[b])
 
+    def touch(self, vertices) -> None:
+        """Record an edit of ``vertices`` (moved, or a face of theirs changed)."""
+        self.clock += 1
+        for v in vertices:
+            self.version[v] = self.clock
+
+    def changed_since(self, a: int, b: int, clock: int) -> bool:
+        """Whether anything an edit of edge (a, b) looks at — the two vertices, their neighbours, hence every
+        face around them and those faces' corners — was edited after ``clock``."""
+        return any(self.version[v] > clock for v in (self.neighbours(a) | self.neighbours(b) | {a, b}))
+
     def constrained(self, v: int) -> bool:
         return self.fixed[v] or self.circle[v] >= 0 or self.plane[v] >= 0
 
@@ -116,6 +129,7 @@ class _Mesh:
     def add_vertex(self, x, fixed=False, circle=-1, angle=0.0, plane=-1) -> int:
         self.V.append(tuple(float(c) for c in x))
         self.fixed.append(bool(fixed))
+        self.version.append(self.clock)
         self.circle.append(int(circle))
         self.angle.append(float(angle))
         self.plane.append(int(plane))
@@ -123,6 +137,7 @@ class _Mesh:
         return len(self.V) - 1
 
     def set_face(self, f: int, corners: list[int]) -> None:
+        self.touch(self.F[f] + corners)
         for v in self.F[f]:
             self.vf[v].discard(f)
         self.F[f] = corners
@@ -130,6 +145,7 @@ class _Mesh:
             self.vf[v].add(f)
 
     def add_face(self, corners: list[int], label: int) -> int:
+        self.touch(corners)
         self.F.append(corners)
         self.label.append(label)
         for v in corners:
@@ -137,6 +153,7 @@ class _Mesh:
         return len(self.F) - 1
 
     def remove_face(self, f: int) -> None:
+        self.touch(self.F[f])
         for v in self.F[f]:
             self.vf[v].discard(f)
         self.F[f] = None
@@ -308,14 +325,18 @@ def _try_collapse(m: _Mesh, a: int, b: int, target: float, max_length: float) ->
     for f in list(m.vf[gone]):
         m.set_face(f, [keep if v == gone else v for v in m.F[f]])
     m.V[keep] = x
+    m.touch([keep])
     return True
 
 
 def collapse_short_edges(problem: Problem, target: float, ratio: float = COLLAPSE_RATIO,
                          max_ratio: float = SPLIT_RATIO) -> tuple[Problem, int]:
-    """Collapse edges shorter than ``ratio·target`` where the rules allow (shortest first, repeatedly)."""
+    """Collapse edges shorter than ``ratio·target`` where the rules allow (shortest first, repeatedly). An edge
+    refused in one pass is tried again in the next only when its neighbourhood was edited since (the rules read
+    nothing else, so the result is the same as trying every edge every pass, at a fraction of the cost)."""
     m = _Mesh(problem)
     total = 0
+    refused: dict[tuple[int, int], int] = {}
     for _ in range(EDIT_PASSES):
         candidates = [(length, key) for length, key in m.edge_lengths() if length < ratio * target]
         if not candidates:
@@ -327,8 +348,12 @@ def collapse_short_edges(problem: Problem, target: float, ratio: float = COLLAPS
                 continue  # an endpoint went away earlier in this pass
             if m.length(a, b) >= ratio * target:
                 continue
+            if (a, b) in refused and not m.changed_since(a, b, refused[(a, b)]):
+                continue  # refused before, and nothing it depends on has changed
             if _try_collapse(m, a, b, target, max_ratio * target):
                 done += 1
+            else:
+                refused[(a, b)] = m.clock
         total += done
         if done == 0:
             break

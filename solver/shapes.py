@@ -45,6 +45,14 @@ DEFAULT_EDGE_FRACTION = 0.1
 INSET_FRACTION = 0.5
 """The inset box of :func:`box_rings` sits half-way between the box face and the widest tunnel's reach:
 room for the tunnels on either side."""
+THIN_INSET_FRACTIONS = (0.3,)
+"""Insets (× the room between face and tunnel reach) of the further starts a brick solve tries when the default
+start (:data:`INSET_FRACTION`) fails at the first level: a thinner body, whose own volume (about 2.5× of 60 ml on
+an 80 mm brick, against 3.5× for the default) leaves the first level less volume to shed. Measured (80 mm bricks,
+coarse level): campaign brick 03 pinches off from 0.5 and converges from every inset in 0.09-0.38; campaign brick
+14 crosses its walls from 0.09-0.18 and by 0.12 mm from 0.5, by 0.05 mm from 0.3 (Evolver: a 0.03 mm wall); six
+15.25/20.25 rings at 60 ml pinch off from 0.3 and 0.5 and converge from 0.15, but the radius continuation reaches
+them too, and each further start adds ~1.5 s of CPU to a refusal, so 0.15 is not tried."""
 CORNER_POWER = 4.0
 """Exponent of the superellipsoid ``Σ|x|^p = h^p`` the box starts are rounded onto (p = 2 a sphere, p → ∞ the
 box): 4 rounds corners and edges while leaving the face centres, where the rings are, nearly flat."""
@@ -316,24 +324,9 @@ def _group_by_face(rings: Sequence[BoxRing]) -> dict[tuple[int, int], list[int]]
     return groups
 
 
-def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", volume: float | None = None,
-              edge: float | None = None, inset: float | None = None) -> Problem:
-    """The starting body on rings on the faces of a box (cube of side ``size`` centred on the origin).
-
-    ``model="shell"``: outer surface on the ``r_out`` circles (starting on the box faces), wetted annuli
-    in the face planes, inner surface on the ``r_in`` circles (tunnels into an inset box); the liquid
-    fills the space between. ``model="sheet"``: one surface on the ``r_in`` circles (the tunnels and the
-    inset box), closed by virtual discs so that the volume on its inner side can be constrained.
-    """
-    half = size / 2.0
-    edge = edge or DEFAULT_EDGE_FRACTION * size
-    reach = max(max(abs(np.asarray(r.center) @ _face_frame(*k)[1]), abs(np.asarray(r.center) @ _face_frame(*k)[2]))
-                + r.r_in for k, idx in _group_by_face(rings).items() for r in (rings[i] for i in idx))
-    if inset is None:
-        inset = INSET_FRACTION * (half - reach)
-    if not 0 < inset < half - reach:
-        raise ValueError(f"inset: must be in (0, {half - reach:g}) so the tunnels fit in the inset box")
-    inner_half = half - inset
+def _box_ring_circles(rings: Sequence[BoxRing], model: str, edge: float, inset: float):
+    """The circles of :func:`box_rings`: per ring the face circle (r_in), the deep circle at the tunnel's inner end
+    and, for the shell, the r_out circle; their segment counts and phases; per ring (face, deep, out, count)."""
     circles: list[Circle] = []
     phase: dict[int, tuple[int, float, tuple]] = {}
     ring_circles = []
@@ -355,6 +348,37 @@ def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", vo
             circles.append(out_circle)
             phase[i_out] = (_segments(2 * np.pi * ring.r_out, edge, MIN_CIRCLE_SEGMENTS), 0.0, out_circle.e1)
         ring_circles.append((i_face, i_deep, i_out, count))
+    return circles, phase, ring_circles
+
+
+def box_rings(size: float, rings: Sequence[BoxRing], *, model: str = "shell", volume: float | None = None,
+              edge: float | None = None, inset: float | None = None, inset_fraction: float = INSET_FRACTION) -> Problem:
+    """The starting body on rings on the faces of a box (cube of side ``size`` centred on the origin).
+
+    ``model="shell"``: outer surface on the ``r_out`` circles (starting on the box faces), wetted annuli
+    in the face planes, inner surface on the ``r_in`` circles (tunnels into an inset box); the liquid
+    fills the space between. ``model="sheet"``: one surface on the ``r_in`` circles (the tunnels and the
+    inset box), closed by virtual discs so that the volume on its inner side can be constrained.
+    ``inset`` (mm) places the inset box; without it, ``inset_fraction`` of the room between the box face and the
+    widest tunnel's reach (:data:`INSET_FRACTION` by default; :data:`THIN_INSET_FRACTIONS` give thinner starts,
+    whose own volume is nearer a brick's)::
+
+        >>> ring = BoxRing((0.0, 0.0, 40.0), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0), 20.0, 25.0)
+        >>> thick, thin = (box_rings(80.0, [ring], edge=16.0, inset_fraction=f) for f in (0.5, 0.15))
+        >>> from solver.geometry import volume
+        >>> bool(volume(thin.vertices, thin.faces) < volume(thick.vertices, thick.faces))
+        True
+    """
+    half = size / 2.0
+    edge = edge or DEFAULT_EDGE_FRACTION * size
+    reach = max(max(abs(np.asarray(r.center) @ _face_frame(*k)[1]), abs(np.asarray(r.center) @ _face_frame(*k)[2]))
+                + r.r_in for k, idx in _group_by_face(rings).items() for r in (rings[i] for i in idx))
+    if inset is None:
+        inset = inset_fraction * (half - reach)
+    if not 0 < inset < half - reach:
+        raise ValueError(f"inset: must be in (0, {half - reach:g}) so the tunnels fit in the inset box")
+    inner_half = half - inset
+    circles, phase, ring_circles = _box_ring_circles(rings, model, edge, inset)
     groups = _group_by_face(rings)
     pieces: list[_Piece] = []
     n_edge_outer = _segments(size, edge, MIN_FACE_EDGE_SEGMENTS)

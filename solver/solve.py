@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from solver import geometry as geo
-from solver.adapt import solve_level_adaptive
+from solver.adapt import free_edge_length, solve_level_adaptive
 from solver.newton import SMOOTHING_ITERATIONS, LevelResult, solve_level, stability, vertex_mean_curvature
 from solver.problem import Problem
 from solver.refine import refine
@@ -150,50 +150,122 @@ def _solve_one_level(start: Problem, settings: SolverSettings, report: Callable[
     return current, level_result, seconds, iterations + level_result.iterations
 
 
+ALTERNATIVE_START = "remeshed"
+"""How the further start meshes of :func:`solve` (``starts``) are tried at the first level: only the ``remeshed``
+way, the one that found the equilibrium from every thinner brick start that converged (campaign bricks 03 and 14,
+six 15.25/20.25 rings), so that a refusal stays within seconds."""
+DEEP_CROSSING_EDGES = 0.25
+"""Walls crossed deeper than this × the start's free edge length, from every way of the first start, are the
+brick's answer, not the start's: the further starts are not tried (a fast refusal). Measured on the coarse level
+of 80 mm bricks: where another start finds the shell the crossing was at most 0.14 mm on 8 mm edges (campaign brick
+14, Evolver's thinnest wall 0.03 mm); six 20/25 rings at 5 ml (closing volume ~32 ml) cross by 2.9 mm from every
+start."""
+
+
+ALTERNATIVE_START_REMESHES = 1
+"""Remeshes a further start mesh may spend at the first level (the first start's ``remeshed`` way has
+:data:`FIRST_LEVEL_REMESHES`): where a thinner start finds the shell it needs at most this many (measured: campaign
+brick 03, six 15.25/20.25 rings), and a pinch-off refused after every start stays within seconds."""
+
+
+def _try_start(start: Problem, name: str, settings: SolverSettings, report, should_stop, min_angle_deg,
+               remeshes: int | None = None):
+    """One way of solving the first level from one start mesh: ``(problem, level result, failure or None,
+    stable, crossing)``; the failure names what went wrong, ``crossing`` is the signed minimum wall when the walls
+    cross."""
+    if remeshes is None:
+        remeshes = FIRST_LEVEL_REMESHES if name == "remeshed" else 0
+    current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
+                                                 should_stop=should_stop, min_angle_deg=min_angle_deg,
+                                                 flips=True, max_remeshes=remeshes)
+    if not level_result.converged:
+        return current, level_result, level_result.reason, None, None
+    crossing = _walls_cross(current, current.vertices)
+    if crossing is not None:
+        return current, level_result, _crossing_reason(start.volume, crossing), None, crossing
+    stable = stability(current, current.vertices, level_result.multiplier)
+    return current, level_result, None if stable is not False else "an unstable equilibrium", stable, None
+
+
+SHALLOW_CROSSING_EDGES = 0.02
+"""A first level whose walls cross by less than this × its free edge length (0.16 mm on 8 mm edges) is within the
+coarse mesh's resolution of a touching shell: when no start gives walls apart, the shallowest such level is kept
+and refined, and the finest level decides (:func:`solve` refuses crossing walls there). Measured: campaign brick
+14 crosses by 0.05-0.19 mm on its 8 mm first level from four starts, where Evolver's finest level has a 0.03 mm
+wall; the wall of a coarse level is off by O(edge²)."""
+
+
+Starts = Sequence[Problem] | Callable[[], Sequence[Problem]]
+"""Further first-level start meshes, or a function giving them (called only when the first start fails, so a
+solve whose first start converges never builds them)."""
+
+
+def _start_plan(start: Problem, alternatives: Starts, skip_alternatives: Callable[[], bool]):
+    """The (start mesh, way, name) the first level tries in order: every way of :data:`FIRST_LEVEL_STARTS` on
+    ``start``, then, unless ``skip_alternatives()`` says so once those are done, :data:`ALTERNATIVE_START` on each
+    further mesh (named ``"start 2"``, ``"start 3"``, …)."""
+    for name in FIRST_LEVEL_STARTS:
+        yield start, name, name
+    if skip_alternatives():
+        return
+    for k, mesh in enumerate(alternatives() if callable(alternatives) else alternatives, start=2):
+        yield mesh, ALTERNATIVE_START, f"start {k}"
+
+
 def _solve_first_level(start: Problem, settings: SolverSettings, report: Callable[[dict], None],
-                       should_stop: Callable[[], bool] | None, min_angle_deg: float):
-    """The first level from ``start``, trying :data:`FIRST_LEVEL_STARTS` in order until one converges to a
-    stable equilibrium (:func:`solver.newton.stability` not False) whose walls do not cross.
+                       should_stop: Callable[[], bool] | None, min_angle_deg: float,
+                       alternatives: Starts = ()):
+    """The first level from ``start``, trying :data:`FIRST_LEVEL_STARTS` in order, then the further start meshes
+    ``alternatives`` (same circles and volume, another shape), until one converges to a stable equilibrium
+    (:func:`solver.newton.stability` not False) whose walls do not cross. The further meshes are skipped when
+    every way of ``start`` crossed its walls deeply (:data:`DEEP_CROSSING_EDGES`); when no start keeps the walls
+    apart but one crosses them only within the mesh's resolution (:data:`SHALLOW_CROSSING_EDGES`), that one is
+    kept and the finer levels decide.
 
     Returns ``(problem, level result, seconds, iterations, start name, stable)``. When every start reaches an
     equilibrium but none a stable one, the first equilibrium is returned (``stable`` False). When none
     reaches a valid equilibrium, the level result is not converged and its reason lists what each start ran
     into ("remeshed start: mesh degenerated …; plain start: walls cross at V = …"); the problem is the last
     start's."""
-    seconds, iterations, failures, unstable = 0.0, 0, [], None
-    for name in FIRST_LEVEL_STARTS:
-        remeshes = FIRST_LEVEL_REMESHES if name == "remeshed" else 0
-        current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
-                                                     should_stop=should_stop, min_angle_deg=min_angle_deg,
-                                                     flips=True, max_remeshes=remeshes)
+    seconds, iterations, failures, unstable, crossings, shallow = 0.0, 0, [], None, [], None
+    edge = free_edge_length(start)
+    deep = -DEEP_CROSSING_EDGES * edge
+    def crossed_deeply() -> bool:  # the first start crossed deeply every way: the volume, not the start, decides
+        return len(crossings) == len(FIRST_LEVEL_STARTS) and max(crossings) < deep
+
+    for mesh, way, name in _start_plan(start, alternatives, crossed_deeply):
+        current, level_result, failure, stable, crossing = _try_start(
+            mesh, way, settings, report, should_stop, min_angle_deg,
+            None if mesh is start else ALTERNATIVE_START_REMESHES)
         seconds += level_result.seconds
         iterations += level_result.iterations
-        if not level_result.converged:
-            failures.append((name, level_result.reason))
-            continue
-        crossing = _walls_cross(current, current.vertices)
         if crossing is not None:
-            failures.append((name, _crossing_reason(start.volume, crossing)))
-            continue
-        stable = stability(current, current.vertices, level_result.multiplier)
-        if stable is not False:
+            crossings.append(crossing)
+            if crossing > -SHALLOW_CROSSING_EDGES * edge and (shallow is None or crossing > shallow[0]):
+                shallow = (crossing, current, level_result, name)
+        if failure is None:
             return current, level_result, seconds, iterations, name, stable
-        unstable = unstable or (current, level_result, name)
-        failures.append((name, "an unstable equilibrium"))
+        if stable is False:
+            unstable = unstable or (current, level_result, name)
+        failures.append((name, failure))
     if unstable is not None:
         current, level_result, name = unstable
         return current, level_result, seconds, iterations, name, False
+    if shallow is not None:  # walls touching within the coarse mesh's resolution: the finer levels decide
+        _, current, level_result, name = shallow
+        return current, level_result, seconds, iterations, name, stability(current, current.vertices,
+                                                                           level_result.multiplier)
     return (current, replace(level_result, converged=False, reason=_failures_reason(failures)), seconds, iterations,
             name, None)
 
 
 def _failures_reason(failures: list[tuple[str, str]]) -> str:
     """One reason for the starts that failed: ``"every start (remeshed, plain): <reason>"`` when they failed
-    alike, else ``"remeshed start: <reason>; plain start: <reason>"``."""
+    alike, else ``"remeshed start: <reason>; plain start: <reason>; start 2: <reason>"``."""
     reasons = [reason for _, reason in failures]
     if len(set(reasons)) == 1:
         return f"every start ({', '.join(name for name, _ in failures)}): {reasons[0]}"
-    return "; ".join(f"{name} start: {reason}" for name, reason in failures)
+    return "; ".join(f"{name if name.startswith('start') else name + ' start'}: {reason}" for name, reason in failures)
 
 
 def _enough_levels(areas: list[float], level: int, levels: int, faces: int, tolerance: float) -> bool:
@@ -239,14 +311,16 @@ def _surface_measures(current: Problem) -> dict:
 
 def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: int | None = None,
           progress: Progress | None = None, should_stop: Callable[[], bool] | None = None,
-          min_angle_deg: float = 0.5) -> SolveResult:
+          min_angle_deg: float = 0.5, starts: Starts = ()) -> SolveResult:
     """Solve ``problem`` on ``levels`` meshes (each refining the last), extrapolating area and ``H``.
 
     When the estimated error of the extrapolated area still exceeds ``settings.tolerance`` after
     ``levels`` levels, up to :data:`EXTRA_LEVELS` more are added (within :data:`MAX_FACES`).
     ``converged`` holds only when every level reached equilibrium, the estimate is within the tolerance and
     the inner and outer surfaces (when the problem has both) do not cross. The first level tries each of
-    :data:`FIRST_LEVEL_STARTS`; ``levels[0]["start"]`` names the one kept.
+    :data:`FIRST_LEVEL_STARTS`, then each further start mesh of ``starts`` (the same circles and volume, another
+    shape: e.g. a thinner body; or a function giving them, see :data:`Starts`); ``levels[0]["start"]`` names the
+    one kept.
     """
     settings = settings or SolverSettings()
     levels = levels or settings.levels
@@ -271,7 +345,7 @@ def solve(problem: Problem, settings: SolverSettings | None = None, *, levels: i
             start_name = "refined"
         else:
             current, level_result, seconds, spent, start_name, stable = _solve_first_level(
-                current, settings, report, should_stop, min_angle_deg)
+                current, settings, report, should_stop, min_angle_deg, starts)
         iterations += spent
         area_now = geo.area(current.vertices, current.faces, current.tension)
         areas.append(area_now)

@@ -152,3 +152,18 @@ def test_brick_start_remesh_volume_restorable():
     v0, v1 = geo.volume(p.vertices, p.faces), geo.volume(q.vertices, q.faces)
     assert abs(v1 - v0) < 0.02 * v0
     assert replace(q).check() is None
+
+
+def test_collapse_retries_only_edited_neighbourhoods_with_the_same_result(monkeypatch):
+    """``collapse_short_edges`` skips an edge refused in an earlier pass whose neighbourhood was not edited since:
+    the same mesh, vertex for vertex, as retrying every edge every pass (a fine catenoid coarsened 3×: many
+    passes, many refusals)."""
+    from solver import adapt as adapt_module
+
+    fine = shapes.catenoid(radius=1.0, height=1.0, edge=0.08)
+    target = 0.24
+    skipping, collapsed = adapt_module.collapse_short_edges(fine, target)
+    monkeypatch.setattr(adapt_module._Mesh, "changed_since", lambda self, a, b, clock: True)
+    retrying, collapsed_again = adapt_module.collapse_short_edges(fine, target)
+    assert collapsed == collapsed_again > 0
+    assert np.array_equal(skipping.faces, retrying.faces) and np.array_equal(skipping.vertices, retrying.vertices)

@@ -94,15 +94,14 @@ def evolver_walls(result) -> tuple[float, float]:
 KNOWN_FAILURES: dict[int, str] = {
     2: "two coarse levels (6.4 / 3.2 mm) do not resolve it: area 2.1e-4 and H 8e-3 apart from Evolver's (ours "
        "estimates its own area error at 1.5e-3); the walls agree (1.000 / 1.014 mm)",
-    3: "start / pinch-off: ours pinches off at level 0 from both starts (smallest angle 0.3 deg; +y ring "
-       "11.28/19.08) where Evolver converges with walls 0.79-7.87 mm",
+    3: "two coarse levels do not resolve H: 1.06e-3 apart (limit 1e-3); area 2.4e-5 and walls 0.789-7.892 against "
+       "0.790-7.873 mm agree (it pinched off at level 0 from the default start; a thinner start finds it)",
     7: "thinnest wall on the 4 mm meshes 1.562 mm against Evolver's 1.637 mm (0.074 > 0.05); area 3e-5 and H "
        "1e-4 agree",
-    14: "near the closing volume: Evolver's thinnest wall is 0.03 mm, ours crosses (-0.12 mm) from both starts and "
-        "puts the closing volume at ~60 500 mm³ (V = 59 500)",
 }
 """Campaign bricks on which Evolver converges and ours does not agree (``xfail(strict=True)`` with the reason,
-measured on 2026-12-16)."""
+measured on 2026-12-16; brick 14, near its closing volume, passes since the first level keeps a
+crossing within the coarse mesh's resolution for the finer levels to decide, ``solver.solve.SHALLOW_CROSSING_EDGES``)."""
 
 
 def _params():

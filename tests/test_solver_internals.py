@@ -298,3 +298,22 @@ def test_bridge_past_plateau_rayleigh_is_not_reported_stable():
     R, L = 1.0, 7.5
     result = solve(shapes.liquid_bridge(radius=R, length=L, volume=math.pi * R * R * L, edge=0.5), levels=1)
     assert not (result.converged and result.stable is True), (result.converged, result.stable, result.reason)
+
+
+def test_further_starts_are_built_only_when_tried():
+    """``solve(..., starts=factory)``: the factory runs only after every way of the first start failed, and not
+    at all when they crossed their walls deeply (``solver.solve._start_plan``); the names say which start."""
+    from solver.solve import FIRST_LEVEL_STARTS, _start_plan
+
+    calls = []
+
+    def factory():
+        calls.append(1)
+        return ["thin-a", "thin-b"]
+
+    plan = _start_plan("first", factory, lambda: False)
+    firsts = [next(plan) for _ in FIRST_LEVEL_STARTS]
+    assert [name for _, _, name in firsts] == list(FIRST_LEVEL_STARTS) and not calls
+    assert [(mesh, name) for mesh, _, name in plan] == [("thin-a", "start 2"), ("thin-b", "start 3")] and calls == [1]
+    skipped = list(_start_plan("first", factory, lambda: True))
+    assert len(skipped) == len(FIRST_LEVEL_STARTS) and calls == [1]

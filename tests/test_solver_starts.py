@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from bricks import BrickSpec, Ring
-from liquifab.solving import SolveError, brick_problem, solution_summary, solve_brick
-from solver import WETTED, SolverSettings, shapes, solve
+from liquifab.solving import SolveError, brick_problem, coarse_edge, solution_summary, solve_brick
+from solver import INNER, WETTED, SolverSettings, evolver, shapes, solve
 from solver.problem import check_mesh
-from solver.solve import FIRST_LEVEL_STARTS
+from solver.solve import FIRST_LEVEL_STARTS, wall_thickness
+from solver.testing import EVOLVER_CAMPAIGN_SCHEDULE, evolver_levels
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 ISSUE_RADII = ((23.3, 27.2), (14.3, 20.2), (15.5, 20.5), (16.3, 22.0), (12.0, 17.3), (21.6, 29.7))
@@ -43,9 +44,10 @@ H_RTOL = 1e-3
 WALL_ATOL_MM = 0.05
 """... and for the thinnest wall against Evolver's 1.41 mm at 63.8 ml (measured 1.392 mm: 0.018)."""
 REFUSAL_CPU_S = 10.0
-"""Issue 13: a refusal within 10 s. Measured as CPU time of this process (the CI machine is shared, so wall
-time depends on the neighbours): 7.5-8.5 s for the refusals below (the pinch-off includes the radius
-continuation that is tried first)."""
+"""Issue 13: a refusal within 10 s. Measured as CPU time of this process, not wall time: the machine is shared
+(on this 2-core machine with three other jobs the same refusals took 1.0-2.5× their CPU time in wall time).
+Measured 2026-12-16: 7.2-7.7 s below the closing volume (the closing volume for the message included), 8.0-9.3 s
+for the pinch-off (four starts, then the radius continuation; 8.2 s wall when the machine was quiet)."""
 
 
 def issue_brick(volume: float) -> BrickSpec:
@@ -71,6 +73,31 @@ def test_issue_brick_solves_and_agrees_with_evolver(volume):
     assert result.levels[0]["start"] in FIRST_LEVEL_STARTS
 
 
+CAMPAIGN_03 = ((18.85, 26.83), (17.77, 24.26), (11.28, 19.08), (14.7, 21.86), (12.94, 19.62), (14.62, 19.53))
+"""(r_in, r_out) per face of campaign brick 03 (tests/test_solver_campaign.py, seed 13 003), V = 64 300 mm³."""
+CAMPAIGN_03_EVOLVER = (29834.881, -0.0077994, 0.790, 7.873)
+"""Surface Evolver on brick 03's coarse problem, levels 0-1 (the campaign's schedule), area and H extrapolated,
+walls on its finest mesh: (area mm², H 1/mm, thinnest, thickest wall mm), measured by the campaign 2026-12-16."""
+CAMPAIGN_03_H_RTOL = 2e-3
+"""H of two coarse levels against Evolver's: measured 1.06e-3 (the campaign's 1e-3 is missed: a strict xfail
+there); the shape itself is checked by the area and walls to the campaign's tolerances."""
+
+
+def test_a_thinner_start_finds_the_shell_the_default_start_loses():
+    """Campaign brick 03 pinches off at level 0 from both ways of the default box start; the thinner start
+    (``solver.shapes.THIN_INSET_FRACTIONS``) converges to Evolver's shell."""
+    spec = BrickSpec(size=80.0, volume=64300.0, rings=[Ring(face=f, r_in=a, r_out=b) for f, (a, b) in
+                                                       zip(FACES, CAMPAIGN_03)])
+    result = solve_brick(spec, SolverSettings(edge_length_mm=coarse_edge(spec) / 2, tolerance=1e-2))
+    assert result.converged, result.reason
+    assert result.levels[0]["start"] == "start 2" and result.stable is not False
+    area, H, thinnest, thickest = CAMPAIGN_03_EVOLVER
+    assert abs(result.area - area) / area <= AREA_RTOL, result.area
+    assert abs(result.mean_curvature - H) / abs(H) <= CAMPAIGN_03_H_RTOL, result.mean_curvature
+    assert abs(result.thickness_min - thinnest) <= WALL_ATOL_MM, result.thickness_min
+    assert abs(result.thickness_max - thickest) <= WALL_ATOL_MM, result.thickness_max
+
+
 def test_crossing_walls_are_not_converged_in_the_solver():
     """5 ml between six 20/25 rings (the closing volume is about 32 ml): ``solver.solve`` itself says no,
     naming why (a 16 mm mesh: the verdict, not the accuracy, is checked)."""
@@ -93,6 +120,7 @@ def test_refusal_below_the_closing_volume_is_fast_and_says_why():
     spent = time.process_time() - started
     message = str(refused.value)
     assert "walls cross at V = 5000 mm³" in message
+    assert "start 2" not in message  # crossed deeply from the first start: no further start is tried
     # the closing volume was computed for this message, and 5 ml is below it: said so, with the number
     closing = float(message.split("closing volume is about ")[1].split(" ")[0])
     assert 5000.0 < closing < 60000.0
@@ -106,6 +134,7 @@ def test_pinch_off_is_refused_fast_and_names_the_level():
     spent = time.process_time() - started
     assert not result.converged
     assert result.reason.startswith("level 0:") and "pinches off" in result.reason, result.reason
+    assert "start 2: mesh degenerated" in result.reason  # the thinner start was tried
     assert "radius continuation from rings 5 mm wider" in result.reason  # tried, and lost on the last step
     assert spent <= REFUSAL_CPU_S, spent
 
@@ -147,3 +176,40 @@ def test_moving_the_rims_keeps_the_wetted_annuli_between_them():
     assert rho.min() == pytest.approx(18.5, abs=1e-9) and rho.max() == pytest.approx(23.5, abs=1e-9)
     free = ~moved.fixed
     assert np.array_equal(moved.vertices[free], problem.vertices[free])
+
+
+def four(r_in: float, r_out: float, volume: float) -> BrickSpec:
+    """Rings on the four side faces (+x, −x, +y, −y); ±z bare."""
+    return BrickSpec(size=80.0, volume=volume, rings=[Ring(face=f, r_in=r_in, r_out=r_out) for f in FACES[:4]])
+
+
+def _evolver_shell_verdict(spec: BrickSpec) -> str | None:
+    """None when Surface Evolver reaches a valid shell on the brick's coarse problem (converged, walls apart, every
+    face once), else what it reached instead."""
+    problem = brick_problem(spec, COARSE, volume=float(spec.volume))
+    try:
+        theirs = evolver_levels(problem, 1, schedule=EVOLVER_CAMPAIGN_SCHEDULE)
+    except evolver.EvolverFailed as error:
+        return f"failed: {str(error).splitlines()[0]}"
+    if not theirs.converged:
+        return f"not converged: {theirs.reason}"
+    keys = np.sort(theirs.faces, axis=1)
+    if len(np.unique(keys, axis=0)) < len(keys):
+        return "a face twice (a neck collapsed onto itself)"
+    thickness = wall_thickness(theirs, theirs.vertices)
+    thinnest = float(np.nanmin(thickness[np.unique(theirs.faces[theirs.face_labels == INNER])]))
+    return f"walls cross ({thinnest:.1f} mm)" if thinnest < 0 else None
+
+
+@pytest.mark.evolver
+@pytest.mark.skipif(not evolver.available(), reason="Surface Evolver ('evolver') not on PATH")
+@pytest.mark.parametrize("spec", [six(15.0, 20.0), four(20.0, 25.0, 60000.0), four(20.0, 25.0, 100000.0)],
+                         ids=["six-15/20", "four-20/25-60ml", "four-20/25-100ml"])
+def test_evolver_finds_no_shell_where_ours_refuses(spec):
+    """The bricks still refused (six 15/20 rings; 20/25 rings on four faces, README "Known limits"): Surface Evolver
+    from the same start reaches no valid shell either (measured: not converged, walls crossed by 15 mm; not
+    converged, walls 3.2-17 mm; converged only with one inner face doubled, its inner surface shrunk from 1156 to
+    278 faces). Ours pinches off on all three (the test above for six 15/20; the four-face ones measured at ~7 s
+    each, not repeated here)."""
+    verdict = _evolver_shell_verdict(spec)
+    assert verdict is not None, "Evolver found a valid shell: this brick is feasible, and ours refuses it"
