@@ -1,4 +1,5 @@
-"""``write_outputs``: fixator.step, one STL and 3MF per printed part, bom.csv, bom.md, fixator.json.
+"""``write_outputs``: fixator.step, one STL and 3MF per printed part, bom.csv, bom.md, fixator.json, and (with the
+layout) instructions.md with its pictures (``exploded.png`` …, :mod:`fixators.pictures`) and ``drawings/``.
 
 Every file is byte-identical for identical input: the STEP header carries a fixed timestamp, STL headers are
 fixed, 3MF archives have fixed member dates and order, JSON is sorted and rounded.
@@ -266,11 +267,14 @@ def write_outputs(directory: Path, fixator: Fixator) -> list[Path]:
     report.write_text(json.dumps(check_report(fixator), indent=2, sort_keys=True, ensure_ascii=False) + "\n")
     written.append(report)
     if fixator.layout is not None:
-        from fixators.drawings import write_drawings
+        from fixators.drawings import atomic_write, write_drawings
         from fixators.instructions import assembly_instructions
+        from fixators.pictures import write_pictures
 
+        pictures = write_pictures(directory, fixator)
         instructions = directory / "instructions.md"
-        instructions.write_text(assembly_instructions(fixator), encoding="utf-8")
-        written.append(instructions)
+        text = assembly_instructions(fixator, pictures=tuple(p.name for p in pictures))
+        atomic_write(instructions, text.encode("utf-8"))
+        written += pictures + [instructions]
         written += write_drawings(directory / "drawings", fixator)
     return written

@@ -57,9 +57,10 @@ def _inserts(fixator) -> list[str]:
     for face in lay.panel_faces:
         rings = sum(len(r.screw_angles) for r in lay.rings if r.geo.face == face)
         joints = sum(1 for _, lo, _ in lay.joints if lo == face)
-        name = f"panel_{_tag(face)}"
-        part = fixator.part(name)
-        lines.append(f"   - `{name}` ({part.part_number}): {rings} in the outer face for the ring tabs, {joints} in the end "
+        pieces = [p for p in fixator.printed_parts if p.role.startswith("panel") and p.face == face]
+        names = ", ".join(f"`{p.name}` ({p.part_number})" for p in pieces)
+        whole = "" if len(pieces) == 1 else f" (one panel printed in {len(pieces)} pieces)"
+        lines.append(f"   - {names}{whole}: {rings} in the outer face for the ring tabs, {joints} in the end "
                      f"faces for the panel joints.")
     return lines
 
@@ -89,8 +90,8 @@ def _frame_steps(fixator, screws: dict) -> list[str]:
                      f"the overlapping panel into the inserts of the other, {torque:g} N·m: {listing}.")
     for r in lay.rings:
         name = f"ring_{_ring_tag(r.label)}"
-        tab = r.f + r.recess
-        use = screws[f"ring tab {tab:g} mm"]
+        use = next((u for key, u in screws.items() if key.startswith("ring tab") and r.label in u["rings"]),
+                   {"length_mm": "?"})  # a ring whose only screw is the latch's has no plain tab screw
         extra = " It carries the inlet channel and fitting." if r.inlet else ""
         count = len(r.screw_angles) - (r.latch_angle is not None)
         latch = (f" Leave the tab at {r.latch_angle:g}° free: the plug's latch screw goes there."
@@ -112,9 +113,8 @@ def _plug_steps(fixator, screws: dict) -> list[str]:
         ring = lay.ring(part.ring)
         latch = ""
         if ring.latch_angle is not None:
-            from fixators.geometry import LATCH_EAR_MM
-
-            length = screws[f"plug latch {ring.f + ring.recess + LATCH_EAR_MM:g} mm"]["length_mm"]
+            length = next(use["length_mm"] for key, use in screws.items()
+                          if key.startswith("plug latch") and ring.label in use["rings"])
             latch = (f" Turn it so its ear lies on the ring's tab at {ring.latch_angle:g}° and latch it with the "
                      f"{lay.config.fastener}×{length} screw through ear and tab.")
         steps.append(f"Roll the O-ring {g.dash} ({g.id_mm:g} × {g.cord_mm:g} mm, lightly greased with silicone grease) "
@@ -145,13 +145,31 @@ def _fill_cure_steps(fixator) -> list[str]:
     ]
 
 
+def demolding_order(fixator) -> tuple[tuple[str, Face], ...]:
+    """The printed parts that come off the cured brick, in order, each with the face whose outward normal it leaves
+    along: the plugs, the rings (the inlet ring last: its sprue snaps), then the panel of the open face; the other
+    panels stay and the brick slides out through the open face (:func:`assembly_instructions`, the demolding
+    picture).
+
+        >>> [name for name, _ in demolding_order(fixator)][-1]     # doctest: +SKIP
+        'panel_pz'
+    """
+    lay = fixator.layout
+    inlet = lay.ports["inlet"]
+    parts = fixator.printed_parts
+    plugs = [p for p in parts if p.role.startswith("plug")]
+    rings = sorted((p for p in parts if p.role.startswith("ring")), key=lambda p: p.ring == inlet)
+    open_face = _open_face(fixator)
+    panel = [p for p in parts if p.role.startswith("panel") and p.face == open_face]
+    return tuple((p.name, p.face) for p in plugs + rings + panel)
+
+
 def _demold_steps(fixator) -> list[str]:
     lay = fixator.layout
     open_face = _open_face(fixator)
-    inlet = lay.ring(lay.ports["inlet"])
     neck = fixator.settings.get("sprue_neck_diameter_mm")
-    rings = [r for r in lay.rings if not r.inlet] + [inlet]
-    order = ", ".join(f"`ring_{_ring_tag(r.label)}` (along {r.geo.face.value})" for r in rings)
+    rings = [fixator.part(name) for name, _ in demolding_order(fixator) if fixator.part(name).role.startswith("ring")]
+    order = ", ".join(f"`{p.name}` (along {face.value})" for p, face in ((p, p.face) for p in rings))
     sprue = (f"its inlet channel narrows to a Ø{neck:g} mm neck at the wetted face, where the cured resin in the channel "
              "snaps off flush with the brick" if neck and neck < lay.config.inlet_channel_diameter_mm else
              "cut the cured resin in its channel flush with the brick (the channel is too narrow for a neck)")
@@ -167,8 +185,28 @@ def _demold_steps(fixator) -> list[str]:
     ]
 
 
-def assembly_instructions(fixator) -> str:
-    """The text of ``instructions.md`` for ``fixator`` (needs ``fixator.layout``): parts, then numbered steps."""
+SECTION_PICTURES = {"": ("exploded.png",), "Frame and rings": ("exploded-frame.png", "exploded-rings.png"),
+                    "Demolding": ("demolding.png",)}
+"""Which pictures of :data:`fixators.pictures.PICTURES` each section shows (``""``: under the parts table)."""
+
+
+def _pictures(title: str, pictures) -> list[str]:
+    from fixators.pictures import PICTURES
+
+    lines = []
+    for file in SECTION_PICTURES.get(title, ()):
+        if file in pictures:
+            lines += [f"![{PICTURES.get(file, file)}]({file})", ""]
+    return lines
+
+
+def assembly_instructions(fixator, pictures=()) -> str:
+    """The text of ``instructions.md`` for ``fixator`` (needs ``fixator.layout``): parts, then numbered steps;
+    ``pictures`` (file names next to it, :data:`SECTION_PICTURES`) are linked where their section begins.
+
+        >>> "![" in assembly_instructions(fixator, pictures=("exploded.png",))      # doctest: +SKIP
+        True
+    """
     from fixators.build import fasteners
 
     lay = fixator.layout
@@ -179,12 +217,14 @@ def assembly_instructions(fixator) -> str:
              f"{lay.printer.profile} ({lay.printer.material}). Drawings: `drawings/drawings.pdf`; hardware: `bom.md`.", "",
              "| part number | part | role | prints |", "|---|---|---|---|"]
     lines += [f"| {p.part_number} | `{p.name}` | {p.role} | {p.bed_face} |" for p in fixator.printed_parts]
+    lines += ([""] + _pictures("", pictures))[:-1] if pictures else []
     sections = [("Inserts", _inserts(fixator)), ("Frame and rings", _frame_steps(fixator, screws)),
                 ("Plugs and O-rings", _plug_steps(fixator, screws)), ("Filling and curing", _fill_cure_steps(fixator)),
                 ("Demolding", _demold_steps(fixator))]
     number = 0
     for title, steps in sections:
         lines += ["", f"## {title}", ""]
+        lines += _pictures(title, pictures)
         for step in steps:
             if step.startswith("   - "):
                 lines.append(step)

@@ -1,7 +1,8 @@
 """An independent checker of a multi-brick build output folder (``liquifab build … -o DIR``).
 
 It reads only the written files — ``plan.json``, ``steps/*/placement.json``, the fixator part meshes, the solved
-bodies (``solutions/<brick>/solution.ply`` / ``.json``), ``rig.gcode`` and ``assembly.step`` — and checks that they
+bodies (``solutions/<brick>/solution.ply`` / ``.json``), ``rig.gcode``, ``assembly.step`` and each fixator's
+``bom.csv``, ``drawings/``, 3MFs and ``instructions.md`` — and checks that they
 agree with each other and with the physics of building bricks one after the other on a cubic lattice. It imports
 none of the project's packages (the face frames, the flood fill, the PLY reader, the sweeps are written here again),
 so a bug in the product cannot hide itself by being repeated in the check.
@@ -25,6 +26,10 @@ says ``… not checked: <why>`` after the line reporting the missing file. The c
    inflation through a cured face;
 5. :func:`check_assembly_step`: every brick once in ``assembly.step``, a valid closed solid, volume and centroid
    as solved;
+
+6. :func:`check_documents`: in every variant folder, each printed part of bom.csv has its drawing (DXF, SVG, a
+   page of drawings.pdf), the title blocks and 3MF names carry the BOM's part numbers, instructions.md names every
+   part number and its pictures exist (:func:`check_fixator_documents`, also usable on a one-brick output folder);
 
 and one more, :func:`check_bodies`: each step's liquid body is readable and closed, is as large as its
 ``solution.json`` and ``polymer_volume_mm3`` say, is wetted exactly on its rings' annuli, and does not overlap a
@@ -1238,8 +1243,203 @@ def check_assembly_step(out: Output) -> list[str]:
 # ------------------------------------------------------------------------------------------------ all
 
 
+
+# ------------------------------------------------------------------------------------------------ 6. documents
+
+PART_NUMBER = re.compile(r"^(?P<number>[A-Z]+-[A-Za-z0-9]+-[A-Z0-9]+) rev (?P<revision>[A-Za-z0-9]+)\b")
+"""A printed part's row in bom.csv: its notes start with ``<part number> rev <revision>``."""
+TITLE_LABELS = ("PART NUMBER", "PART", "REVISION", "SHEET")
+"""Title-block labels whose values the checker reads from a drawing's DXF (each label's TEXT is followed by its
+value's TEXT)."""
+IMAGE_LINK = re.compile(r"!\[[^\]]*\]\(([^)\s]+)\)")
+"""A Markdown image link ``![caption](file)``: the file it names."""
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _bom_printed(path: Path) -> tuple[dict[str, tuple[str, str]] | None, list[str]]:
+    """{part: (part number, revision)} of the printed rows of a fixator's bom.csv, and the problems reading it."""
+    if not path.is_file():
+        return None, ["missing"]
+    try:
+        rows = list(csv.DictReader(path.read_text(encoding="utf-8").splitlines()))
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        return None, [f"unreadable: {error}"]
+    printed, problems = {}, []
+    for row in rows:
+        if (row.get("kind") or "").strip() != "printed":
+            continue
+        match = PART_NUMBER.match((row.get("notes") or "").strip())
+        if match is None:
+            problems.append(f"printed part {row.get('part')!r} has no '<part number> rev <revision>' in its notes")
+            continue
+        printed[str(row.get("part"))] = (match["number"], match["revision"])
+    if not printed:
+        problems.append("no printed parts")
+    return printed, problems
+
+
+def dxf_texts(path: Path) -> list[str]:
+    """The strings of the TEXT entities of an ASCII DXF, in file order: the file is (group code, value) line pairs;
+    an entity starts with code 0, a TEXT's string is its code 1 (read here directly, 20× faster than a full ezdxf
+    document, which an output with many variants would pay per sheet)."""
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    texts, in_text = [], False
+    for code, value in zip(lines[0::2], lines[1::2]):
+        code = code.strip()
+        if code == "0":
+            in_text = value.strip() == "TEXT"
+        elif in_text and code == "1":
+            texts.append(value)
+    return texts
+
+
+def dxf_title_block(path: Path) -> dict[str, str]:
+    """The title-block fields (:data:`TITLE_LABELS`) of a drawing DXF: each label's TEXT entity is followed by its
+    value's."""
+    texts = dxf_texts(path)
+    return {label: texts[i + 1] for i, label in enumerate(texts[:-1]) if label in TITLE_LABELS}
+
+
+def pdf_page_count(data: bytes) -> int:
+    """Pages of a PDF: its page objects (``/Type /Page``, not ``/Pages``)."""
+    return len(re.findall(rb"/Type\s*/Page(?![a-zA-Z])", data))
+
+
+def read_3mf_names(path: Path) -> tuple[str, str, str]:
+    """(Title metadata, object name, Description metadata) of a 3MF's model."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        root = ET.fromstring(archive.read("3D/3dmodel.model"))
+    ns = root.tag.split("}")[0] + "}" if root.tag.startswith("{") else ""
+    meta = {m.get("name"): (m.text or "") for m in root.iter(f"{ns}metadata")}
+    objects = [o.get("name") or "" for o in root.iter(f"{ns}object")]
+    return meta.get("Title", ""), objects[0] if objects else "", meta.get("Description", "")
+
+
+def _check_drawing(where: str, folder: Path, part: str, number: str, revision: str, count: int) -> tuple[list[str], int | None]:
+    """The part's DXF and SVG exist; the DXF's title block names the part, its number and revision as the BOM does
+    and says ``<i> of <count>``; the SVG is an A3 SVG. Returns the problems and the sheet index ``i``."""
+    import xml.etree.ElementTree as ET
+
+    problems, index = [], None
+    dxf, svg = folder / "drawings" / f"{part}.dxf", folder / "drawings" / f"{part}.svg"
+    for path in (dxf, svg):
+        if not path.is_file():
+            problems.append(f"{where}: part '{part}' ({number}): drawings/{path.name} is missing")
+    if dxf.is_file():
+        try:
+            title = dxf_title_block(dxf)
+        except Exception as error:  # noqa: BLE001 - any unreadable file is a problem to report
+            title = {}
+            problems.append(f"{where}: drawings/{dxf.name}: unreadable: {error}")
+        for label, expected in (("PART NUMBER", number), ("PART", part), ("REVISION", revision)):
+            if title and title.get(label) != expected:
+                problems.append(f"{where}: drawings/{dxf.name}: title block {label} is {title.get(label)!r} but bom.csv "
+                                f"says {expected!r}")
+        sheet = re.match(r"(\d+) of (\d+)", title.get("SHEET", ""))
+        if title and (sheet is None or int(sheet[2]) != count):
+            problems.append(f"{where}: drawings/{dxf.name}: title block SHEET is {title.get('SHEET')!r}, expected "
+                            f"'<i> of {count}' ({count} printed parts in bom.csv)")
+        elif sheet is not None:
+            index = int(sheet[1])
+    if svg.is_file():
+        try:
+            root = ET.parse(svg).getroot()
+            if not root.tag.endswith("svg") or (root.get("width"), root.get("height")) != ("420mm", "297mm"):
+                problems.append(f"{where}: drawings/{svg.name}: not an A3 SVG sheet ({root.tag}, {root.get('width')} × "
+                                f"{root.get('height')})")
+        except ET.ParseError as error:
+            problems.append(f"{where}: drawings/{svg.name}: unreadable: {error}")
+    return problems, index
+
+
+def _check_3mf(where: str, folder: Path, part: str, number: str) -> list[str]:
+    path = folder / f"{part}.3mf"
+    if not path.is_file():
+        return [f"{where}: part '{part}' ({number}): {part}.3mf is missing"]
+    try:
+        title, name, description = read_3mf_names(path)
+    except Exception as error:  # noqa: BLE001 - any unreadable file is a problem to report
+        return [f"{where}: {part}.3mf: unreadable: {error}"]
+    problems = []
+    if title != part or name != part:
+        problems.append(f"{where}: {part}.3mf: names the part {title!r} (title) / {name!r} (object), bom.csv {part!r}")
+    if not description.startswith(f"{number};"):
+        problems.append(f"{where}: {part}.3mf: description {description!r} does not start with the part number "
+                        f"{number!r} of bom.csv")
+    return problems
+
+
+def _check_instructions(where: str, folder: Path, printed: dict[str, tuple[str, str]]) -> list[str]:
+    path = folder / "instructions.md"
+    if not path.is_file():
+        return [f"{where}: instructions.md is missing"]
+    text = path.read_text(encoding="utf-8")
+    problems = [f"{where}: instructions.md does not name part '{part}' ({number})"
+                for part, (number, _) in sorted(printed.items()) if number not in text]
+    links = IMAGE_LINK.findall(text)
+    if not links:
+        problems.append(f"{where}: instructions.md links no picture (an exploded view is expected)")
+    for link in links:
+        picture = folder / link
+        if not picture.is_file():
+            problems.append(f"{where}: instructions.md links picture {link!r}, which is missing")
+        elif picture.suffix.lower() == ".png" and picture.read_bytes()[:8] != PNG_SIGNATURE:
+            problems.append(f"{where}: instructions.md links picture {link!r}, which is not a PNG")
+    return problems
+
+
+def check_fixator_documents(folder: Path, where: str = "") -> list[str]:
+    """The documents of one fixator folder (a variant folder of an assembly, or the output folder of one brick),
+    read from the written files only: every printed part of bom.csv has drawings/<part>.dxf and .svg and a page in
+    drawings/drawings.pdf (one page per printed part; the DXF title blocks number the sheets 1…n); the title blocks
+    and the 3MF names carry the part, its part number and revision as bom.csv does; instructions.md names every
+    part number and every picture it links exists.
+
+        >>> check_fixator_documents(Path("out/ref"))      # doctest: +SKIP
+        []
+    """
+    folder = Path(folder)
+    where = where or str(folder)
+    printed, bom_problems = _bom_printed(folder / "bom.csv")
+    problems = [f"{where}: bom.csv: {p}" for p in bom_problems]
+    if printed is None:
+        return problems + [f"{where}: documents: not checked: bom.csv is {bom_problems[0].split(':')[0]}"]
+    indices = []
+    for part, (number, revision) in sorted(printed.items()):
+        found, index = _check_drawing(where, folder, part, number, revision, len(printed))
+        problems += found + _check_3mf(where, folder, part, number)
+        indices.append(index)
+    for stray in sorted(p for p in (folder / "drawings").glob("*.dxf") if p.stem not in printed):
+        problems.append(f"{where}: drawings/{stray.name}: a drawing of a part bom.csv does not list as printed")
+    if None not in indices and sorted(indices) != list(range(1, len(printed) + 1)):
+        problems.append(f"{where}: drawings: the title blocks number the sheets {sorted(indices)}, expected 1…{len(printed)}")
+    pdf = folder / "drawings" / "drawings.pdf"
+    if not pdf.is_file():
+        problems.append(f"{where}: drawings/drawings.pdf is missing")
+    elif (pages := pdf_page_count(pdf.read_bytes())) != len(printed):
+        problems.append(f"{where}: drawings/drawings.pdf has {pages} pages but bom.csv lists {len(printed)} printed parts")
+    return problems + _check_instructions(where, folder, printed)
+
+
+def check_documents(out: Output) -> list[str]:
+    """6. :func:`check_fixator_documents` on every variant folder a step's placement.json names (each once)."""
+    problems, seen = [], set()
+    for step in out.steps:
+        placement, _ = _read_json(out.folder / step.fixator / "placement.json") if step.fixator else (None, None)
+        variant_folder = placement.get("variant_folder") if placement else None
+        if not isinstance(variant_folder, str) or variant_folder in seen or not (out.folder / variant_folder).is_dir():
+            continue  # check_fixators reports a missing placement or variant folder
+        seen.add(variant_folder)
+        problems += check_fixator_documents(out.folder / variant_folder, variant_folder)
+    return problems
+
+
 CHECKS: tuple[Callable[[Output], list[str]], ...] = (
-    check_build_order, check_held_faces_and_ports, check_bodies, check_fixators, check_rig, check_assembly_step)
+    check_build_order, check_held_faces_and_ports, check_bodies, check_fixators, check_rig, check_assembly_step,
+    check_documents)
 
 
 def check_output(folder: Path) -> list[str]:

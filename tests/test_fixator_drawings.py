@@ -1,7 +1,9 @@
 """Drawing sheets of the printed parts (fixators.drawings): the DXF read back with ezdxf carries the critical
 dimensions with the values the B-rep has (measured independently here on the solids' faces and edges) and their
-tolerances, the title block names the part as the BOM does; the SVG is XML, the PDF has one page per part; a
-second run writes byte-identical files."""
+tolerances — the port fittings too (Luer boss, mouth and the ISO 6 % taper; barb crest and stem against the BOM) —
+the title block names the part as the BOM does; the SVG is XML, the PDF has one page per part; a second run writes
+byte-identical files. The instructions' pictures (fixators.pictures): parts moved apart along their assembly
+directions, PNGs that show every part colour, linked from the instructions, reproducible; the demolding order."""
 
 from __future__ import annotations
 
@@ -290,3 +292,199 @@ def test_hose_barbs_are_sized_to_the_hose():
         barb_radii(FixatorConfig(fitting="hose-barb"), PrinterConfig().settings())
     fix = float(str(error.value).split("use a hose ≥ ")[1].split(" mm")[0])
     barb_radii(FixatorConfig(fitting="hose-barb", hose_inner_diameter_mm=fix), PrinterConfig().settings())  # works
+
+
+# ------------------------------------------------------------------------------------------------ fittings
+
+
+def _axis_circles(solid, point, direction) -> list[tuple[float, float]]:
+    """(radius, axial position) of every circular edge (full or arc) of ``solid`` centred on the axis through
+    ``point`` along ``direction`` and lying in a plane normal to it."""
+    p0, d0 = np.asarray(point, float), np.asarray(direction, float)
+    out = []
+    for edge in solid.edges():
+        if edge.geom_type.name != "CIRCLE":
+            continue
+        c = np.array(tuple(edge.arc_center))
+        rel = c - p0
+        if np.linalg.norm(rel - (rel @ d0) * d0) > 1e-6:
+            continue
+        if all(abs((np.array(tuple(edge.position_at(t))) - c) @ d0) < 1e-6 for t in (0.0, 0.5, 1.0)):
+            out.append((round(edge.radius, 4), round(float(rel @ d0), 4)))
+    return out
+
+
+def _fitting_frame(lay, part) -> tuple[np.ndarray, np.ndarray]:
+    """(point on the fitting axis at the part's local z = 0, axis direction) in the fixator frame, from the layout's
+    own facts: the inlet boss at (r_boss, boss_angle) on the inlet ring, the plug's axis for the inflation port."""
+    g = lay.ring(part.ring).geo
+    n, u, v = (np.asarray(x, float) for x in (g.normal, g.u_axis, g.v_axis))
+    ring = lay.ring(part.ring)
+    if part.role.startswith("ring"):
+        theta = np.radians(ring.boss_angle)
+        return np.asarray(g.center, float) + ring.r_boss * (np.cos(theta) * u + np.sin(theta) * v), n
+    return np.asarray(g.center, float), n
+
+
+def _fitting_parts(parts):
+    return [p for p in parts if (p.role.startswith("ring") and "inlet" in p.role) or
+            (p.role.startswith("plug") and "inflation" in p.role)]
+
+
+def test_luer_fitting_dimensions_match_the_brep_and_the_iso_taper(drawn):
+    """Section B–B of the inlet ring and the inflation plug: boss, pocket and bore mouth are circles of the solid on
+    the fitting's axis; the boss length runs from the pocket floor to the tip; at the stated bore depth the bore
+    has narrowed by the ISO 80369-7 6 % taper (on the diameter)."""
+    _, fixator, first = drawn
+    lay = fixator.layout
+    tol = fixator.settings["printer"]["tolerance_mm"]
+    carriers = _fitting_parts(fixator.printed_parts)
+    assert len(carriers) == 2
+    for part in carriers:
+        dims = _dimensions(next(p for p in first if p.name == f"{part.name}.dxf"))
+        for measured, nominal, _, _ in dims.values():
+            assert measured == pytest.approx(nominal, abs=MEASURE_TOL_MM)
+        point, axis = _fitting_frame(lay, part)
+        circles = _axis_circles(part.solid, point, axis)
+        radii = {r for r, _ in circles}
+        for name in ("fitting_boss", "fitting_pocket", "fitting_bore"):
+            assert round(dims[name][0] / 2, 4) in radii, (part.name, name, dims[name], sorted(radii))
+        boss = dims["fitting_boss"][0] / 2
+        at_boss = sorted(z for r, z in circles if abs(r - boss) < 1e-3)
+        assert at_boss[-1] - at_boss[0] == pytest.approx(dims["fitting_length"][0], abs=MEASURE_TOL_MM)
+        tip = at_boss[-1]
+        depth = dims["fitting_bore_depth"][0]
+        deep = dims["fitting_bore"][0] / 2 - 0.06 / 2 * depth
+        assert any(abs(r - deep) < 1e-3 and abs(z - (tip - depth)) < 1e-3 for r, z in circles), (part.name, circles)
+        for name in ("fitting_boss", "fitting_bore", "fitting_bore_depth"):
+            assert dims[name][2] == tol
+        texts = _texts(next(p for p in first if p.name == f"{part.name}.dxf"))
+        assert any(t.startswith("Fit luer: ISO 80369-7") for t in texts)
+
+
+def test_hose_barb_dimensions_agree_with_the_model_and_the_bom(tmp_path):
+    """A 4 mm hose on barbs (fdm): crest and stem in the drawing are the solid's circles on the barb axis and the
+    BOM's stem and crest; the crest is 1.1–1.3 × the hose ID (the barb rule the BOM states)."""
+    import re
+    from types import SimpleNamespace
+
+    import fixators.geometry as geo
+    from fixators import FixatorConfig, PrinterConfig
+    from fixators.build import bill_of_materials
+    from fixators.drawings import _dxf_bytes, part_sheet, sheet_document
+    from fixators.layout import plan_layout
+
+    hose = 4.0
+    lay = plan_layout(_spec(), PrinterConfig().settings(), FixatorConfig(fitting="hose-barb", hose_inner_diameter_mm=hose))
+    ring = lay.ring(lay.ports["inlet"])
+    part = SimpleNamespace(name="ring_px0", role="ring (inlet)", ring=ring.label, face=ring.geo.face, material="PETG",
+                           solid=geo.ring_part(lay, ring), bed_face="top (tabs)", marking=None)
+    dxf = tmp_path / "ring.dxf"
+    dxf.write_bytes(_dxf_bytes(sheet_document(part_sheet(part, lay, "v1"))))
+    dims = _dimensions(dxf)
+    point, axis = _fitting_frame(lay, part)
+    radii = {r for r, _ in _axis_circles(part.solid, point, axis)}
+    for name in ("fitting_crest", "fitting_stem", "fitting_pocket"):
+        assert round(dims[name][0] / 2, 4) in radii, (name, dims[name], sorted(radii))
+    assert round(dims["fitting_bore"][0] / 2, 4) in _cylinder_radii(part.solid, point, axis)
+    assert 1.1 <= dims["fitting_crest"][0] / hose <= 1.3
+    row = next(r for r in bill_of_materials(lay, ()) if r.kind == "fitting")
+    stem, crest = (float(x) for x in re.search(r"stem Ø([\d.]+), crest Ø([\d.]+)", row.notes).groups())
+    assert dims["fitting_stem"][0] == pytest.approx(stem, abs=MEASURE_TOL_MM)
+    assert dims["fitting_crest"][0] == pytest.approx(crest, abs=MEASURE_TOL_MM)
+    assert f"ID {hose:g} mm" in row.part
+
+
+# ------------------------------------------------------------------------------------------------ pictures
+
+
+@pytest.fixture(scope="module")
+def pictures(drawn, tmp_path_factory):
+    import time
+
+    from fixators.pictures import write_pictures
+
+    _, fixator, _ = drawn
+    start = time.perf_counter()
+    paths = write_pictures(tmp_path_factory.mktemp("pictures"), fixator)
+    return paths, time.perf_counter() - start
+
+
+def test_exploded_view_moves_each_face_s_parts_apart_in_assembly_order(drawn):
+    """Along every face's outward normal the moved panel lies wholly below its ring and the ring wholly below its
+    plug (their extents along the normal do not overlap), while assembled they overlap: the explosion separates
+    them along the direction they go on."""
+    from fixators.pictures import exploded_pieces
+
+    _, fixator, _ = drawn
+    parts = fixator.printed_parts
+    pieces = dict(zip((p.name for p in parts), exploded_pieces(fixator), strict=True))
+    rank = {"panel": 0, "ring": 1, "plug": 2}
+    checked = 0
+    for face in {p.face for p in parts}:
+        n = np.asarray(face.normal, float)
+        on_face = sorted((p for p in parts if p.face == face), key=lambda p: rank[p.role.split()[0].split("_")[0]])
+        spans = [(float((pieces[p.name].vertices @ n).min()), float((pieces[p.name].vertices @ n).max())) for p in on_face]
+        for (lo0, hi0), (lo1, hi1) in zip(spans, spans[1:]):
+            assert hi0 < lo1, (face, on_face, spans)
+            checked += 1
+        assembled = [(float((p.mesh.vertices @ n).min()), float((p.mesh.vertices @ n).max())) for p in on_face]
+        for (lo0, hi0), (lo1, hi1) in zip(assembled, assembled[1:]):
+            assert lo1 < hi0  # they interlock when assembled (spigot in seat, plug in bore)
+    assert checked >= 4  # ±x: panel < ring < plug
+
+
+def test_pictures_are_pngs_linked_from_the_instructions_and_reproducible(drawn, pictures):
+    from fixators.instructions import assembly_instructions
+    from fixators.pictures import DPI, FIGURE_IN, PICTURES, exploded_pieces, render
+
+    _, fixator, _ = drawn
+    paths, _ = pictures
+    assert [p.name for p in paths] == list(PICTURES)
+    for path in paths:
+        data = path.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+        assert (width, height) == (round(FIGURE_IN[0] * DPI), round(FIGURE_IN[1] * DPI))
+    text = assembly_instructions(fixator, pictures=tuple(p.name for p in paths))
+    for path in paths:
+        assert f"]({path.name})" in text
+    title = f"fixator {fixator.variant}: exploded view (parts move out along their assembly directions)"
+    assert render(exploded_pieces(fixator), title) == paths[0].read_bytes()
+
+
+def test_exploded_picture_shows_every_part_colour_in_both_views(pictures, drawn):
+    """Decoded pixels: each view (half of the picture) holds pixels of the panel, ring and plug colours (shaded
+    between SHADE_STRENGTH's ambient floor and full)."""
+    import matplotlib.image as mpimg
+
+    from fixators.pictures import SHADE_STRENGTH
+
+    _, fixator, _ = drawn
+    paths, _ = pictures
+    image = mpimg.imread(paths[0])[..., :3]
+    half = image.shape[1] // 2
+    for part in (fixator.part("panel_px"), fixator.part("ring_px0"), fixator.part("plug_sealing_mx0")):
+        rgb = np.asarray(part.color, float)
+        for view in (image[:, :half], image[:, half:]):
+            ratio = view / np.where(rgb > 0.05, rgb, 1.0)
+            pure = (ratio.max(axis=-1) - ratio.min(axis=-1) < 0.04) & (ratio.min(axis=-1) > 1 - SHADE_STRENGTH - 0.02)
+            assert pure.sum() > 200, part.name
+
+
+def test_demolding_picture_numbers_the_parts_in_the_order_the_instructions_give(drawn):
+    from fixators.instructions import assembly_instructions, demolding_order
+    from fixators.pictures import demolding_pieces
+
+    _, fixator, _ = drawn
+    order = demolding_order(fixator)
+    kinds = [fixator.part(name).role.split()[0] for name, _ in order]
+    assert kinds == sorted(kinds, key=["plug", "ring", "panel"].index)  # plugs, rings, then the open panel
+    rings = [name for name, _ in order if name.startswith("ring")]
+    assert fixator.part(rings[-1]).ring == fixator.layout.ports["inlet"]  # the inlet ring last (its sprue snaps)
+    labels = [p.label for p in demolding_pieces(fixator) if p.label]
+    assert labels == [f"{k} {fixator.part(n).part_number}" for k, (n, _) in enumerate(order, start=1)] + \
+        [f"{len(order) + 1} cured brick"]
+    text = assembly_instructions(fixator)
+    positions = [text.index(f"`{name}` (along") for name in rings]
+    assert positions == sorted(positions)

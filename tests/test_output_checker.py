@@ -3,8 +3,9 @@
 The folder: two bricks of L = 80 mm along x, A at (0,0,0) built first, B at (1,0,0) pinned on A's +x ring. Each
 brick has one ring r_in 20 / r_out 25 on -x and on +x; its "liquid body" is the thick tube between them (outer
 cylinder label 0, inner label 1, wetted end annuli label 2, closure discs label 3), its fixator ring parts are
-tubes r 20–30 just outside the faces, B also has a flat panel over +y. Every wrong variant changes one thing of
-the correct folder and must be reported. Nothing here needs the product code.
+tubes r 20–30 just outside the faces, B also has a flat panel over +y; each variant folder has the documents
+(bom.csv, drawings/ with DXF title blocks, SVG and PDF, 3MFs, instructions.md and its picture). Every wrong variant
+changes one thing of the correct folder and must be reported. Nothing here needs the product code.
 """
 
 from __future__ import annotations
@@ -118,6 +119,77 @@ def step_text(bricks: tuple[tuple[str, float, float], ...]) -> str:
         return path.read_text(encoding="utf-8")
 
 
+# ------------------------------------------------------------------------------------------------ documents
+
+CODES = {"ring_px0": "RPX0", "ring_mx0": "RMX0", "panel_py": "PPY", "block_py": "PPY1"}
+
+
+def part_number(variant: str, name: str) -> str:
+    return f"LF-{variant}-{CODES[name]}"
+
+
+def dxf_bytes(title: dict[str, str]) -> bytes:
+    """A drawing DXF whose title block is ``title`` (label TEXT, then value TEXT), as the product writes it."""
+    import io
+
+    import ezdxf
+
+    doc = ezdxf.new("R2010")
+    msp = doc.modelspace()
+    msp.add_line((0, 0), (10, 0))
+    for label, value in title.items():
+        msp.add_text(label, height=2.5)
+        msp.add_text(value, height=3.5)
+    stream = io.StringIO()
+    doc.write(stream)
+    return stream.getvalue().encode("utf-8")
+
+
+SVG_A3 = '<?xml version="1.0"?>\n<svg xmlns="http://www.w3.org/2000/svg" width="420mm" height="297mm"></svg>\n'
+
+
+def pdf_bytes(pages: int) -> bytes:
+    kids = " ".join(f"{3 + i} 0 R" for i in range(pages))
+    body = ["1 0 obj << /Type /Catalog /Pages 2 0 R >> endobj",
+            f"2 0 obj << /Type /Pages /Kids [{kids}] /Count {pages} >> endobj"]
+    body += [f"{3 + i} 0 obj << /Type /Page /Parent 2 0 R >> endobj" for i in range(pages)]
+    return ("%PDF-1.4\n" + "\n".join(body) + "\n%%EOF\n").encode()
+
+
+def tmf_bytes(name: str, description: str) -> bytes:
+    import io
+    import zipfile
+
+    model = (f'<?xml version="1.0"?><model xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">'
+             f'<metadata name="Title">{name}</metadata><metadata name="Description">{description}</metadata>'
+             f'<resources><object id="1" name="{name}" type="model"/></resources></model>')
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        archive.writestr("3D/3dmodel.model", model)
+    return buffer.getvalue()
+
+
+def write_documents(folder: Path, variant: str, parts: list[str]) -> None:
+    """bom.csv, drawings/ (DXF, SVG, PDF), 3MFs, instructions.md and its picture of one variant folder."""
+    drawings = folder / "drawings"
+    drawings.mkdir(parents=True, exist_ok=True)
+    rows = ["part,kind,material,quantity,notes,print_time_h,filament_g"]
+    rows += [f"{name},printed,PETG,1,{part_number(variant, name)} rev A; ring; prints top,," for name in parts]
+    rows += ["M3 screw,fastener,steel,4,,,"]
+    (folder / "bom.csv").write_text("\n".join(rows) + "\n", encoding="utf-8")
+    for index, name in enumerate(parts, start=1):
+        title = {"PART NUMBER": part_number(variant, name), "PART": name, "REVISION": "A",
+                 "SHEET": f"{index} of {len(parts)}; first-angle projection"}
+        (drawings / f"{name}.dxf").write_bytes(dxf_bytes(title))
+        (drawings / f"{name}.svg").write_text(SVG_A3, encoding="utf-8")
+        (folder / f"{name}.3mf").write_bytes(tmf_bytes(name, f"{part_number(variant, name)}; ring; PETG"))
+    (drawings / "drawings.pdf").write_bytes(pdf_bytes(len(parts)))
+    table = "\n".join(f"| {part_number(variant, name)} | `{name}` |" for name in parts)
+    (folder / "instructions.md").write_text(f"# Fixator {variant}\n\n{table}\n\n![exploded view](exploded.png)\n",
+                                           encoding="utf-8")
+    (folder / "exploded.png").write_bytes(b"\x89PNG\r\n\x1a\n stand-in")
+
+
 # ------------------------------------------------------------------------------------------------ the folder
 
 
@@ -211,11 +283,12 @@ class Folder:
             path.write_text(json.dumps(placement, indent=1, sort_keys=True), encoding="utf-8")
             variant = root / placement["variant_folder"]
             variant.mkdir(parents=True, exist_ok=True)
-            for name in ("fixator.step", "bom.csv", "bom.md", "fixator.json"):
+            for name in ("fixator.step", "bom.md", "fixator.json"):
                 (variant / name).write_text("stand-in\n")
+            names = sorted(Path(f).stem for f in self.meshes if f.startswith(placement["variant_folder"] + "/"))
+            write_documents(variant, placement["variant"], names)
         for file, (vertices, faces) in self.meshes.items():
             write_stl(root / file, vertices, faces)
-            (root / file).with_suffix(".3mf").write_bytes(b"PK stand-in")
         (root / "fixators" / "habitat-bom.csv").write_text(self.habitat_bom, encoding="utf-8")
         (root / "rig.gcode").write_text(self.gcode, encoding="utf-8")
         (root / "assembly.step").write_text(step_text(tuple(self.step_bricks)), encoding="utf-8")
@@ -537,6 +610,46 @@ def test_step_brick_at_the_wrong_place_and_unknown_solid(folder: Folder, tmp_pat
     assert_reported(problems, "step 2 brick 'B'", "centroid", "2.00 mm from the solved body's")
     assert_reported(problems, "assembly.step: solid 'C' is not a brick of plan.json")
     assert not [p for p in problems if "fixator0" in p], problems
+
+
+# ------------------------------------------------------------------------------------------------ 6. documents
+
+
+def test_corrupted_copy_of_the_documents_fails_with_clear_messages(folder: Folder, tmp_path: Path) -> None:
+    """A copy of the correct folder with one thing broken per document: a missing SVG, a title block naming the
+    wrong part number, a PDF page short, a 3MF under another name, instructions.md missing a part number and linking a
+    missing picture. Each is reported naming the variant folder, the file and what is wrong; the original passes."""
+    import shutil
+
+    root = folder.write(tmp_path / "out")
+    assert oc.check_documents(oc.read_output(root)[0]) == []
+    copy = tmp_path / "corrupted"
+    shutil.copytree(root, copy)
+    v1, v2 = copy / "fixators/v1", copy / "fixators/v2"
+    (v2 / "drawings/panel_py.svg").unlink()
+    (v1 / "drawings/ring_px0.dxf").write_bytes(dxf_bytes({"PART NUMBER": "LF-v1-RPX9", "PART": "ring_px0",
+                                                          "REVISION": "A", "SHEET": "2 of 2"}))
+    (v1 / "drawings/drawings.pdf").write_bytes(pdf_bytes(1))
+    (v1 / "ring_mx0.3mf").write_bytes(tmf_bytes("ring_mx1", "LF-v1-RMX0; ring; PETG"))
+    text = (v2 / "instructions.md").read_text(encoding="utf-8").replace("LF-v2-PPY", "LF-v2-P??")
+    (v2 / "instructions.md").write_text(text + "\n![demolding](demolding.png)\n", encoding="utf-8")
+    (v1 / "exploded.png").write_bytes(b"GIF89a")
+    problems = oc.check_output(copy)
+    assert_reported(problems, "fixators/v2", "part 'panel_py' (LF-v2-PPY)", "drawings/panel_py.svg is missing")
+    assert_reported(problems, "fixators/v1", "drawings/ring_px0.dxf", "title block PART NUMBER is 'LF-v1-RPX9'",
+                    "bom.csv says 'LF-v1-RPX0'")
+    assert_reported(problems, "fixators/v1", "drawings/drawings.pdf has 1 pages but bom.csv lists 2 printed parts")
+    assert_reported(problems, "fixators/v1", "ring_mx0.3mf", "'ring_mx1'")
+    assert_reported(problems, "fixators/v2", "instructions.md does not name part 'panel_py' (LF-v2-PPY)")
+    assert_reported(problems, "fixators/v2", "instructions.md links picture 'demolding.png', which is missing")
+    assert_reported(problems, "fixators/v1", "instructions.md links picture 'exploded.png', which is not a PNG")
+    assert len([p for p in problems if "fixators/v" in p]) == 7, problems
+
+
+def test_documents_of_a_one_brick_folder_and_a_missing_bom() -> None:
+    """check_fixator_documents works on any fixator folder; without bom.csv it says what it could not check."""
+    problems = oc.check_fixator_documents(Path("/nonexistent-liquifab-fixator"), "out")
+    assert problems == ["out: bom.csv: missing", "out: documents: not checked: bom.csv is missing"]
 
 
 # ------------------------------------------------------------------------------------------------ missing files
