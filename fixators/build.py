@@ -15,7 +15,8 @@ from fixators.errors import FixatorError
 from fixators.layout import Layout, plan_layout
 from fixators.model import BomRow, Fixator, FixatorChecks, FixatorPart, PartCheck
 from fixators.partnumbers import DEFAULT_VARIANT, REVISION, marking, part_number
-from fixators.profiles import FixatorConfig, PrinterConfig
+from fixators.profiles import FixatorConfig, PrinterConfig, fitting_profiles
+from fixators.screws import screw_length
 from solver.result import SolveResult
 
 COLORS = {
@@ -24,16 +25,19 @@ COLORS = {
     "plug": (0.20, 0.65, 0.30),
     "liquid": (0.40, 0.80, 0.95),
 }
-STANDARD_SCREW_LENGTHS = (4, 5, 6, 8, 10, 12, 14, 16, 18, 20, 25, 30)
-"""Stock lengths of ISO 4762 / DIN 912 socket head cap screws M2–M4, mm."""
-SCREW_FLOOR_MM = 1.0
-"""Least distance from a screw's tip to the floor of its insert hole (issue 12): the screw never bottoms out."""
-MIN_ENGAGEMENT = 0.5
-"""Least thread engagement in a heat-set insert, as a fraction of the insert's length."""
 
 
 def face_tag(face: Face) -> str:
     return ("p" if face.value[0] == "+" else "m") + face.value[1]
+
+
+def panel_name(face: Face, piece: int | None = None) -> str:
+    """The part name of ``face``'s panel, or of piece ``piece`` of a panel split to fit the bed.
+
+        >>> panel_name(Face.PZ), panel_name(Face.PZ, 1)
+        ('panel_pz', 'panel_pz1')
+    """
+    return f"panel_{face_tag(face)}" + ("" if piece is None else str(piece))
 
 
 def ring_tag(label: str) -> str:
@@ -158,7 +162,8 @@ def check_parts(parts: tuple[FixatorPart, ...], lay: Layout, liquid: SolveResult
             upright = part.print_to_frame is not None
             size = tuple(float(x) for x in np.ptp(part.print_mesh().bounds if upright else part.mesh.bounds, axis=0))
             problems.append(f"{part.name}: does not fit the build volume in its print pose: "
-                            f"{ck.fits(size, lay.printer.build_volume_mm, upright)[1]}; {_fitting_profiles(size, upright)}")
+                            f"{ck.fits(size, lay.printer.build_volume_mm, upright)[1]}; {fitting_profiles(size, upright)}"
+                            + (" (no cut into pieces clears its rings and joints)" if part.role == "panel" else ""))
         if pc.clearance_min_mm < margin:
             what = "cuts into the liquid" if pc.clearance_min_mm < 0 else "is too close to the liquid"
             problems.append(f"{part.name}: {what}: clearance {pc.clearance_min_mm:.2f} mm < margin {margin:g} mm "
@@ -182,44 +187,8 @@ def check_parts(parts: tuple[FixatorPart, ...], lay: Layout, liquid: SolveResult
         problems=tuple(problems))
 
 
-def _fitting_profiles(size: tuple[float, float, float], upright: bool = True) -> str:
-    """Which shipped printer profiles a part of print-pose ``size`` fits, else the bed it needs, mm.
-
-        >>> _fitting_profiles((215.0, 215.0, 8.0))
-        'it fits printer profile fdm'
-    """
-    from fixators.profiles import printer_table
-
-    fitting = [name for name, row in printer_table().items() if ck.fits(size, tuple(row["build_volume_mm"]), upright)[0]]
-    if fitting:
-        return f"it fits printer profile {' or '.join(fitting)}"
-    need = " × ".join(f"{x:.0f}" for x in (sorted(size[:2], reverse=True) + [size[2]] if upright else sorted(size, reverse=True)))
-    shipped = ", ".join(f"{name} {' × '.join(f'{x:g}' for x in row['build_volume_mm'])}"
-                        for name, row in printer_table().items())
-    return (f"no shipped printer profile fits it ({shipped} mm): set printer.build_volume_mm to a printer with at least "
-            f"{need} mm (panels are not split into pieces yet)")
-
-
 def _xyz(p) -> str:
     return "(" + ", ".join(f"{x:.1f}" for x in p) + ") mm"
-
-
-def screw_length(clamped: float, hole_depth: float, insert_length: float, size: str) -> tuple[int, float, float]:
-    """The longest stock screw through ``clamped`` mm into an insert hole ``hole_depth`` deep that leaves
-    :data:`SCREW_FLOOR_MM` to the hole floor and engages at least :data:`MIN_ENGAGEMENT` of the insert: (length,
-    engagement, distance to the floor), mm. Raises :class:`FixatorError` when no stock length does.
-
-        >>> screw_length(4.0, 6.7, 5.7, "M3")
-        (8, 4.0, 2.7)
-    """
-    fitting = [n for n in STANDARD_SCREW_LENGTHS if clamped + MIN_ENGAGEMENT * insert_length - 1e-9 <= n
-               <= clamped + hole_depth - SCREW_FLOOR_MM + 1e-9]
-    if not fitting:
-        raise FixatorError(f"fixator.fastener: no stock {size} screw length ({', '.join(map(str, STANDARD_SCREW_LENGTHS))} mm) "
-                           f"goes through {clamped:g} mm and ≥ {MIN_ENGAGEMENT * insert_length:g} mm into a "
-                           f"{hole_depth:g} mm insert hole leaving {SCREW_FLOOR_MM:g} mm to its floor")
-    n = max(fitting)
-    return n, round(n - clamped, 3), round(clamped + hole_depth - n, 3)
 
 
 def fasteners(lay: Layout) -> dict[str, dict]:
@@ -234,13 +203,11 @@ def fasteners(lay: Layout) -> dict[str, dict]:
     fast = lay.fastener
     hole = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
     uses: dict[str, dict] = {}
-    from fixators.geometry import LATCH_EAR_MM
-
     for r in lay.rings:
         tab = r.f + r.recess
         latched = int(r.latch_angle is not None)
         for key, clamped, count in ((f"ring tab {tab:g} mm", tab, len(r.screw_angles) - latched),
-                                    (f"plug latch {tab + LATCH_EAR_MM:g} mm", tab + LATCH_EAR_MM, latched)):
+                                    (f"plug latch {tab + r.latch_ear_mm:g} mm", tab + r.latch_ear_mm, latched)):
             if count == 0:
                 continue
             length, engagement, floor = screw_length(clamped, hole, fast["insert_length_mm"], lay.config.fastener)
@@ -253,7 +220,39 @@ def fasteners(lay: Layout) -> dict[str, dict]:
         length, engagement, floor = screw_length(lay.s, hole, fast["insert_length_mm"], lay.config.fastener)
         uses["joint"] = {"length_mm": length, "count": len(lay.joints), "clamped_mm": lay.s, "engagement_mm": engagement,
                          "floor_mm": floor, "hole_depth_mm": hole, "rings": []}
+    split = [j for sp in lay.splits.values() for j in sp.joints]
+    if split:
+        from fixators.layout import SPLIT_END_WALL_MM
+
+        length, engagement, floor = screw_length(SPLIT_END_WALL_MM, hole, fast["insert_length_mm"], lay.config.fastener)
+        uses["split joint"] = {"length_mm": length, "count": len(split), "clamped_mm": SPLIT_END_WALL_MM,
+                               "engagement_mm": engagement, "floor_mm": floor, "hole_depth_mm": hole, "rings": []}
     return uses
+
+
+def _piece_note(lay: Layout, part: FixatorPart) -> str:
+    """``", piece 2 of 4 of the +z panel (…)"`` for a piece of a split panel, else empty."""
+    split = lay.splits.get(part.face) if part.role == "panel" else None
+    if split is None:
+        return ""
+    k = int(part.name[len(panel_name(part.face)):])
+    joints = sum(1 for j in split.joints if k in j.pieces)
+    return (f", piece {k + 1} of {len(split.pieces)} of the {part.face.value} panel (split to fit the bed; "
+            f"{joints} pocket screws join it to the other pieces)")
+
+
+def _splits_record(lay: Layout) -> dict[str, dict]:
+    """``fixator.json``'s ``settings.panel_splits``: per split panel its cuts (face frame, mm), its pieces' part names
+    and bounds, and its joints (cut, position along it, which piece has the insert and which the screw pocket)."""
+    out = {}
+    for face, split in lay.splits.items():
+        names = [panel_name(face, k) for k in range(len(split.pieces))]
+        out[face.value] = {"u_cuts_mm": list(split.u_cuts), "v_cuts_mm": list(split.v_cuts),
+                           "pieces": {n: [round(x, 3) for x in p] for n, p in zip(names, split.pieces)},
+                           "joints": [{"cut": f"{j.axis} = {j.at:g}", "along_mm": round(j.across, 3),
+                                       "insert_in": names[j.pieces[0]], "pocket_in": names[j.pieces[1]],
+                                       "axis_height_mm": round(j.z, 3)} for j in split.joints]}
+    return out
 
 
 def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomRow, ...]:
@@ -263,7 +262,8 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
         'equipment'
     """
     rows = [BomRow(part=p.name, kind="printed", material=p.material, quantity=1,
-                   notes=f"{p.part_number} rev {REVISION}; {p.role}; prints {p.bed_face}") for p in parts if p.printed]
+                   notes=f"{p.part_number} rev {REVISION}; {p.role}{_piece_note(lay, p)}; prints {p.bed_face}")
+            for p in parts if p.printed]
     size = lay.config.fastener
     fast = lay.fastener
     uses = fasteners(lay)
@@ -271,6 +271,8 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
     for key, use in sorted(uses.items(), key=lambda kv: kv[1]["length_mm"]):
         total += use["count"]
         where = ("panel to panel at the cube edges" if key == "joint"
+                 else "across the cuts of the split panels (head in the pocket, into the insert in the butt face)"
+                 if key == "split joint"
                  else f"{key} (plug ear + ring tab) to panel, the plug's positive latch (rings {', '.join(use['rings'])})"
                  if key.startswith("plug latch") else f"{key} to panel (rings {', '.join(use['rings'])})")
         rows.append(BomRow(part=f"{size}x{use['length_mm']} socket head screw", kind="fastener", material="stainless steel A2",
@@ -304,6 +306,26 @@ def bill_of_materials(lay: Layout, parts: tuple[FixatorPart, ...]) -> tuple[BomR
     rows.append(BomRow(part=f"UV source ≤ Ø{lay.config.uv_source_diameter_mm:g} mm", kind="equipment", material="-",
                        quantity=1, notes=f"enters through ring {lay.ports['illumination']} after the sealing plug is removed"))
     return tuple(rows)
+
+
+def _settings_record(lay: Layout, settings, config: FixatorConfig, against_cured, parts, liquid) -> dict:
+    """``Fixator.settings`` (``fixator.json``'s ``settings``): the profile and table used and the design's numbers."""
+    from fixators import geometry as geo
+
+    return {"printer": settings.__dict__, "fixator": config.model_dump(),
+            "glands": {r.label: r.gland.to_dict() for r in lay.rings if r.gland},
+            "screws": fasteners(lay),
+            "knife_height_mm": lay.rings[0].knife_h, "flange_height_mm": lay.c,
+            "pin_zone_mm": lay.pin_zone, "held_faces": [f.value for f in lay.held_faces],
+            "against_cured": [f.value for f in Face if f in set(Face(x) for x in against_cured)],
+            "panels": [f.value for f in lay.panel_faces],
+            "sprue_neck_diameter_mm": geo.sprue_neck_diameter(config.inlet_channel_diameter_mm),
+            "release_clearance_mm": lay.c,
+            "liquid_volume_mm3": round(float(liquid.volume), 1),
+            "markings": {p.name: (None if p.marking is None else
+                                  {"text": p.marking.text, "font_mm": p.marking.size,
+                                   "face": p.marking.face}) for p in parts if p.printed},
+            **({"panel_splits": _splits_record(lay)} if lay.splits else {})}
 
 
 def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig | None = None,
@@ -344,7 +366,9 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
                                  marking_bounds=bounds))
 
     for face in lay.panel_faces:
-        add(f"panel_{face_tag(face)}", "panel", COLORS["panel"], geo.panel_part(lay, face), face=face)
+        pieces = geo.panel_pieces(lay, face)
+        for k, piece in enumerate(pieces):
+            add(panel_name(face, k if len(pieces) > 1 else None), "panel", COLORS["panel"], piece, face=face)
     for ring in lay.rings:
         role = "ring (inlet)" if ring.inlet else "ring"
         add(f"ring_{ring_tag(ring.label)}", role, COLORS["ring"], geo.ring_part(lay, ring), ring=ring.label)
@@ -365,19 +389,7 @@ def build_fixator(spec: BrickSpec, liquid: SolveResult, printer: PrinterConfig |
     t3 = time.perf_counter()
     bom = bill_of_materials(lay, tuple(parts))
     fixator = Fixator(parts=tuple(parts), checks=checks, bom=bom, ports=dict(lay.ports),
-                   settings={"printer": settings.__dict__, "fixator": config.model_dump(),
-                             "glands": {r.label: r.gland.to_dict() for r in lay.rings if r.gland},
-                             "screws": fasteners(lay),
-                             "knife_height_mm": lay.rings[0].knife_h, "flange_height_mm": lay.c,
-                             "pin_zone_mm": lay.pin_zone, "held_faces": [f.value for f in lay.held_faces],
-                             "against_cured": [f.value for f in Face if f in set(Face(x) for x in against_cured)],
-                             "panels": [f.value for f in lay.panel_faces],
-                             "sprue_neck_diameter_mm": geo.sprue_neck_diameter(config.inlet_channel_diameter_mm),
-                             "release_clearance_mm": lay.c,
-                             "liquid_volume_mm3": round(float(liquid.volume), 1),
-                             "markings": {p.name: (None if p.marking is None else
-                                                   {"text": p.marking.text, "font_mm": p.marking.size,
-                                                    "face": p.marking.face}) for p in parts if p.printed}},
+                   settings=_settings_record(lay, settings, config, against_cured, parts, liquid),
                    timings={"model_s": t1 - t0, "checks_s": t2 - t1, "reference_s": t3 - t2}, layout=lay,
                    variant=variant)
     if config.slice_parts:

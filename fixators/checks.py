@@ -9,6 +9,7 @@ import igl
 import numpy as np
 import trimesh
 
+from fixators.profiles import fits  # noqa: F401  (the build-volume check lives with the printer profiles)
 from solver.result import CLOSURE, INNER, OUTER
 
 SAMPLE_DENSITY_PER_MM2 = 0.4
@@ -125,28 +126,6 @@ def uv_line_of_sight(liquid, start, diameter: float, steps: int = 200) -> float:
     d = np.sqrt(d2)
     d[igl.fast_winding_number(V, F_body, P) > 0.5] *= -1.0
     return float(d.min())
-
-
-def fits(size: tuple[float, float, float], volume: tuple[float, float, float], upright: bool = False) -> tuple[bool, str]:
-    """Whether an axis-aligned box fits the build volume in some axis-aligned orientation (``upright``: z stays z,
-    only x and y may swap — a part in its print pose); else which axis fails.
-
-        >>> fits((215.0, 215.0, 8.0), (218.0, 123.0, 250.0), upright=True)[0]
-        False
-    """
-    best = None
-    perms = [(0, 1, 2), (1, 0, 2)] if upright else list(itertools.permutations(range(3)))
-    for perm in perms:
-        excess = [size[perm[k]] - volume[k] for k in range(3)]
-        worst = max(excess)
-        if best is None or worst < best[0]:
-            best = (worst, perm, excess)
-    worst, perm, excess = best
-    if worst <= 1e-6:
-        return True, ""
-    k = int(np.argmax(excess))
-    return False, (f"{size[perm[k]]:.1f} mm along {'xyz'[perm[k]]} exceeds the build volume's {'xyz'[k]} "
-                   f"{volume[k]:.1f} mm (best orientation)")
 
 
 def interference(meshes: dict[str, trimesh.Trimesh]) -> list[tuple[str, str, float]]:

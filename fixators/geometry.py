@@ -12,6 +12,32 @@ from fixators.layout import Layout, RingLayout, axis_name
 
 _MIN = (bd.Align.CENTER, bd.Align.CENTER, bd.Align.MIN)
 
+OVERSHOOT_MM = 1.0
+"""A cutting tool reaches this far past the face it opens through (and a channel this far into the bore it ends
+in): a cut ending exactly on a face leaves coplanar faces, where OCCT's booleans may keep a zero-thickness skin or
+fail. 1 mm is far above the 1e-7 mm modelling tolerance and below every wall it could reach into."""
+DEEP_OVERSHOOT_MM = 2 * OVERSHOOT_MM
+"""Reach of a tool that must swallow another tool's :data:`OVERSHOOT_MM` (a fitting's bore below the channel's end,
+the Luer lugs' trim): twice the overshoot, so the two never end on one plane."""
+HOLE_OVERSHOOT_MM = 0.5
+"""Overshoot of screw holes through tabs and ears, and of the pry notches: half :data:`OVERSHOOT_MM` clears the
+4 mm tabs, ears and cap rims these tools open, and the short reach keeps them off the features next to them."""
+COPLANAR_EPS_MM = 0.01
+"""Overlap of two solids meant to fuse (a plug body into its cap, the Luer mouth over its taper, a marking's cut
+over its face): enough to make the boolean see one volume, far below the printer's 0.05–0.1 mm tolerance."""
+TIGHT_EPS_MM = 0.001
+"""The smaller overlap used on the O-ring seal bore and its lead-in and step cones: a dimensioned sealing surface,
+where the drawings and the gland test read radii to 0.01 mm — the overlap must stay below that."""
+BORE_TOOL_REACH_MM = 20.0
+"""The ring's bore cut runs this far above the ring top: past any plug cap or recessed fitting above it."""
+ARM_INSET_MM = 1.0
+"""A panel arm ends this far inside the panel's outline: it merges with the rim (wider than this) and never ends on
+the outline's edge (a coplanar end face)."""
+LENGTH_EPS_MM = 1e-6
+"""Lengths below this are zero (a seal bore not widened beyond the plain bore needs no step cone)."""
+VOLUME_EPS_MM3 = 1e-6
+"""A marking box sticking out of its part by less than this volume lies wholly in the material (boolean noise)."""
+
 
 def face_plane(face, offset: float, half: float, center_uv=(0.0, 0.0)) -> bd.Plane:
     """Plane with x = u, y = v, z = outward normal, origin at the face point ``center_uv`` lifted by ``offset``."""
@@ -103,28 +129,30 @@ def recessed_fitting(kind: str, lay: Layout, channel_r: float) -> tuple[bd.Part,
     if kind == "luer-lock":
         boss_r = LUER_BOSS_R_MM
         roof = _rise(lay, pocket_r - boss_r)
-        pocket = (bd.Pos(0, 0, 0) * bd.Cone(boss_r, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + 1.0)
-                  - _cyl(boss_r, -1.0, h + 2.0))
+        pocket = (bd.Pos(0, 0, 0) * bd.Cone(boss_r, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + OVERSHOOT_MM)
+                  - _cyl(boss_r, -OVERSHOOT_MM, h + DEEP_OVERSHOOT_MM))
         # the two lock lugs at the tip (ISO 80369-7 female lock), left standing in the pocket
         span, width, height = LUER_LUGS_MM
-        lugs = bd.Pos(0, 0, h - height) * bd.Box(span, width, height + 1.0, align=_MIN) - _cyl(boss_r - 0.01, h - 2.0, h + 2.0)
+        lugs = bd.Pos(0, 0, h - height) * bd.Box(span, width, height + OVERSHOOT_MM, align=_MIN) - _cyl(
+            boss_r - COPLANAR_EPS_MM, h - DEEP_OVERSHOOT_MM, h + DEEP_OVERSHOOT_MM)
         pocket = pocket - lugs
         # female Luer bore: 6 % taper (4.27 mm at the mouth, 7.5 mm deep), then a cylinder down to the channel
         mouth, depth = LUER_MOUTH_D_MM / 2, LUER_BORE_DEPTH_MM
         r_deep = mouth - LUER_TAPER / 2 * depth
-        bore = bd.Pos(0, 0, h - depth) * bd.Cone(r_deep, mouth, depth, align=_MIN) + _cyl(mouth + 0.01, h - 0.001, h + 1.0)
+        bore = (bd.Pos(0, 0, h - depth) * bd.Cone(r_deep, mouth, depth, align=_MIN)
+                + _cyl(mouth + COPLANAR_EPS_MM, h - TIGHT_EPS_MM, h + OVERSHOOT_MM))
         # swallows the channel's end (at z = -1); its flat end is a 3.8 mm bridge when printed upside down
-        bore = bore + _cyl(r_deep, -2.0, h - depth + 0.01)
+        bore = bore + _cyl(r_deep, -DEEP_OVERSHOOT_MM, h - depth + COPLANAR_EPS_MM)
         return pocket, bore
     stem, crest = barb_radii(lay.config, lay.printer)
     barb_len = BARB_LENGTH_MM
-    boss = _cyl(stem, -1.0, h + 2.0)
+    boss = _cyl(stem, -OVERSHOOT_MM, h + DEEP_OVERSHOOT_MM)
     for z in (h - BARB_POSITIONS_MM[0] - barb_len, h - BARB_POSITIONS_MM[1] - barb_len):
         # crest towards the part, tapering to the stem towards the tip: the hose goes on from the tip and is held
         boss = boss + bd.Pos(0, 0, z) * bd.Cone(crest, stem, barb_len, align=_MIN)
     roof = _rise(lay, pocket_r - stem)
-    pocket = bd.Cone(stem, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + 1.0) - boss
-    bore = _cyl(barb_bore_radius(lay.config, lay.printer, channel_r), -2.0, h + 1.0)
+    pocket = bd.Cone(stem, pocket_r, roof, align=_MIN) + _cyl(pocket_r, roof, h + OVERSHOOT_MM) - boss
+    bore = _cyl(barb_bore_radius(lay.config, lay.printer, channel_r), -DEEP_OVERSHOOT_MM, h + OVERSHOOT_MM)
     return pocket, bore
 
 
@@ -165,14 +193,14 @@ def ring_part(lay: Layout, ring: RingLayout) -> bd.Part:
     cuts = None
     for angle in ring.screw_angles:
         x, y = _polar(ring.r_screw, angle)
-        hole = _cyl(hole_r, c + s - 0.5, top + 0.5, x, y)
+        hole = _cyl(hole_r, c + s - HOLE_OVERSHOOT_MM, top + HOLE_OVERSHOOT_MM, x, y)
         cuts = hole if cuts is None else cuts + hole
     if ring.inlet:
         from fixators.layout import fitting_pocket_radius
 
         channel_r = lay.config.inlet_channel_diameter_mm / 2
         bx, by = _polar(ring.r_boss, ring.boss_angle)
-        mx, my = _polar(ring.r_mid, ring.boss_angle)
+        mx, my = _polar(ring.r_channel, ring.boss_angle)
         boss_tab = _tab(ring.r_boss, ring.boss_angle, fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm,
                         c + s, top)
         tabs = boss_tab if tabs is None else tabs + boss_tab
@@ -181,23 +209,25 @@ def ring_part(lay: Layout, ring: RingLayout) -> bd.Part:
         z_turn = c + s + CHANNEL_TURN_MM
         neck_r = sprue_neck_diameter(lay.config.inlet_channel_diameter_mm) / 2
         # the breakable sprue: a short neck at the mouth, where the cured resin in the channel snaps off flush
-        channel = (_cyl(neck_r, -1.0, SPRUE_NECK_LENGTH_MM + 0.01, mx, my) + _cyl(channel_r, SPRUE_NECK_LENGTH_MM, z_turn, mx, my)
-                   + _segment((mx, my, z_turn), (bx, by, base - 1.0), channel_r))
+        channel = (_cyl(neck_r, -OVERSHOOT_MM, SPRUE_NECK_LENGTH_MM + COPLANAR_EPS_MM, mx, my)
+                   + _cyl(channel_r, SPRUE_NECK_LENGTH_MM, z_turn, mx, my)
+                   + _segment((mx, my, z_turn), (bx, by, base - OVERSHOOT_MM), channel_r))
         channel = channel + bd.Pos(bx, by, base) * (bore + pocket)
         cuts = channel if cuts is None else cuts + channel
     if tabs is not None:
         body = body + tabs
-    bore_clear = _cyl(ring.r_bore, ring.knife_h - 0.01, top + 20.0)
+    bore_clear = _cyl(ring.r_bore, ring.knife_h - COPLANAR_EPS_MM, top + BORE_TOOL_REACH_MM)
     if ring.plug:
         # the seal bore (widened to the O-ring's gland over a conical step: support-free upside down) and its lead-in
         widen = ring.r_seal - ring.r_bore
         step = _rise(lay, widen)
         lead = LEAD_IN_LENGTH_MM * math.tan(math.radians(LEAD_IN_ANGLE_DEG))
-        seal = _cyl(ring.r_seal, c, top - LEAD_IN_LENGTH_MM + 0.001)
-        if widen > 1e-6:
-            seal = seal + bd.Pos(0, 0, c - step) * bd.Cone(ring.r_bore, ring.r_seal, step + 0.001, align=_MIN)
+        seal = _cyl(ring.r_seal, c, top - LEAD_IN_LENGTH_MM + TIGHT_EPS_MM)
+        if widen > LENGTH_EPS_MM:
+            seal = seal + bd.Pos(0, 0, c - step) * bd.Cone(ring.r_bore, ring.r_seal, step + TIGHT_EPS_MM, align=_MIN)
         bore_clear = bore_clear + seal + bd.Pos(0, 0, top - LEAD_IN_LENGTH_MM) * bd.Cone(
-            ring.r_seal, ring.r_seal + lead, LEAD_IN_LENGTH_MM + 0.001, align=_MIN) + _cyl(ring.r_seal + lead, top, top + 1.0)
+            ring.r_seal, ring.r_seal + lead, LEAD_IN_LENGTH_MM + TIGHT_EPS_MM, align=_MIN) + _cyl(ring.r_seal + lead, top,
+                                                                             top + OVERSHOOT_MM)
     body = body - bore_clear
     if cuts is not None:
         body = body - cuts
@@ -208,7 +238,7 @@ def gland_groove(body_r: float, groove_r: float, z0: float, width: float, flank_
     """The void of a radial O-ring groove on a plug body of radius ``body_r``: groove bottom ``groove_r`` from
     ``z0`` to ``z0 + width``, its flank towards the plug tip (z < z0) at ``flank_deg`` from the axis, so the groove
     prints without support with the cap on the bed."""
-    outer = body_r + 1.0
+    outer = body_r + OVERSHOOT_MM
     drop = (outer - groove_r) / math.tan(math.radians(flank_deg))
     pts = [(groove_r, z0), (groove_r, z0 + width), (outer, z0 + width), (outer, z0 - drop)]
     return bd.revolve(bd.Plane.XZ * bd.Polygon(*pts, align=None), bd.Axis.Z)
@@ -250,27 +280,59 @@ def plug_dimensions(lay: Layout, ring: RingLayout, with_inflation: bool) -> Plug
                     groove_r=gland.groove_diameter_mm / 2, groove_z0=z0, groove_width=gland.groove_width_mm)
 
 
+def latch_counterbore_radius(lay: Layout) -> float:
+    """Radius of the counterbore in a thick (inflation) plug's latch ear: the screw head with the printer's
+    clearance; its flat floor, where the head bears, is a short annular bridge in the cap-down print pose.
+
+        >>> latch_counterbore_radius(lay)   # M3, fdm: 2.75 + 0.2
+        2.95
+    """
+    return lay.fastener["head_diameter_mm"] / 2 + lay.printer.clearance_mm
+
+
+def latch_ear_half_width(lay: Layout, ring: RingLayout, with_inflation: bool) -> float:
+    """Half width of a plug's latch ear: the ring tab's under a plain cap; wide enough for a min wall around the
+    counterbore under a thick (inflation) cap.
+
+        >>> latch_ear_half_width(lay, ring, True)   # M3, fdm: 2.95 + 1.2
+        4.15
+    """
+    if not with_inflation:
+        return ring.tab_half_width
+    return max(ring.tab_half_width, latch_counterbore_radius(lay) + lay.printer.min_wall_mm)
+
+
 def plug_part(lay: Layout, ring: RingLayout, with_inflation: bool, with_seal: bool = True) -> bd.Part:
     """A plug closing the ring bore: O-ring gland on its body, a cap resting on the ring top with a grip slot, or
     the recessed inflation port fitting. Prints with the cap face on the bed."""
     d = plug_dimensions(lay, ring, with_inflation)
     top, bottom, body_r, cap_r, cap_t = d.top, d.bottom, d.body_r, d.cap_r, d.cap_t
-    plug = _cyl(body_r, bottom, top + 0.01) + _cyl(cap_r, top, top + cap_t)
+    plug = _cyl(body_r, bottom, top + COPLANAR_EPS_MM) + _cyl(cap_r, top, top + cap_t)
     if ring.latch_angle is not None:
         # the latch ear over one of the ring's screws (it prints on the bed with the cap)
-        plug = plug + _tab(ring.r_screw, ring.latch_angle, ring.tab_half_width, top, top + LATCH_EAR_MM)
         x, y = _polar(ring.r_screw, ring.latch_angle)
-        plug = plug - _cyl(lay.fastener["clearance_hole_mm"] / 2, top - 0.5, top + LATCH_EAR_MM + 0.5, x, y)
+        if with_inflation:
+            # as tall as the thick cap (so it still prints on the bed), counterbored down to ring.latch_ear_mm, the
+            # ear thickness the screw clamps on the tab (fixators.layout._latch_ear)
+            plug = plug + _tab(ring.r_screw, ring.latch_angle, latch_ear_half_width(lay, ring, True), top, top + cap_t)
+            plug = plug - _cyl(latch_counterbore_radius(lay), top + ring.latch_ear_mm, top + cap_t + OVERSHOOT_MM, x, y)
+            plug = plug - _cyl(lay.fastener["clearance_hole_mm"] / 2, top - HOLE_OVERSHOOT_MM,
+                               top + ring.latch_ear_mm + HOLE_OVERSHOOT_MM, x, y)
+        else:
+            plug = plug + _tab(ring.r_screw, ring.latch_angle, ring.tab_half_width, top, top + LATCH_EAR_MM)
+            plug = plug - _cyl(lay.fastener["clearance_hole_mm"] / 2, top - HOLE_OVERSHOOT_MM,
+                               top + LATCH_EAR_MM + HOLE_OVERSHOOT_MM, x, y)
     if with_seal:
         plug = plug - gland_groove(body_r, d.groove_r, d.groove_z0, d.groove_width, roof_angle(lay))
     if with_inflation:
         channel_r = lay.config.inflation_channel_diameter_mm / 2
         pocket, bore = recessed_fitting(lay.config.fitting, lay, channel_r)
         base = top + CAP_THICKNESS_MM
-        plug = plug - (_cyl(channel_r, bottom - 1.0, base) + bd.Pos(0, 0, base) * (bore + pocket))
+        plug = plug - (_cyl(channel_r, bottom - OVERSHOOT_MM, base) + bd.Pos(0, 0, base) * (bore + pocket))
     width, height, depth = PRY_NOTCH_MM
-    for x in (cap_r - depth / 2 + 0.5, -(cap_r - depth / 2 + 0.5)):
-        plug = plug - bd.Pos(x, 0, top - 0.5) * bd.Box(depth + 1.0, width, height + 0.5, align=_MIN)
+    for x in (cap_r - depth / 2 + HOLE_OVERSHOOT_MM, -(cap_r - depth / 2 + HOLE_OVERSHOOT_MM)):
+        plug = plug - bd.Pos(x, 0, top - HOLE_OVERSHOOT_MM) * bd.Box(depth + OVERSHOOT_MM, width, height + HOLE_OVERSHOOT_MM,
+                                                                    align=_MIN)
     return face_plane(ring.geo.face, 0.0, lay.half, ring.uv) * plug
 
 
@@ -319,7 +381,7 @@ def _panel_sketch(lay: Layout, face) -> bd.Sketch:
                     blocked = True
             if blocked:
                 continue
-            length = sides[(du, dv)] - (r.uv[0] * du + r.uv[1] * dv) - 1.0
+            length = sides[(du, dv)] - (r.uv[0] * du + r.uv[1] * dv) - ARM_INSET_MM
             cx = r.uv[0] + du * length / 2
             cy = r.uv[1] + dv * length / 2
             sk = sk + bd.Pos(cx, cy) * bd.Rectangle(length if du else arm, arm if du else length)
@@ -344,7 +406,7 @@ def panel_part(lay: Layout, face) -> bd.Part:
     for r in (r for r in lay.rings if r.geo.face == face):
         for angle in r.screw_angles:
             x, y = _polar(r.r_screw, angle)
-            local_cuts.append(_cyl(ins_r, s - ins_len, s + 1.0, r.uv[0] + x, r.uv[1] + y))
+            local_cuts.append(_cyl(ins_r, s - ins_len, s + OVERSHOOT_MM, r.uv[0] + x, r.uv[1] + y))
     # Panel joints: clearance holes through the higher panel, inserts in the end face of the lower one.
     for hi, lo, t in lay.joints:
         if face not in (hi, lo):
@@ -357,12 +419,12 @@ def panel_part(lay: Layout, face) -> bd.Part:
         if face == hi:
             p[hi_i] = hi.normal[hi_i] * (half + c + s / 2)
             local = plane.to_local_coords(bd.Vector(*p))
-            local_cuts.append(_cyl(clear_r, -1.0, s + 1.0, local.X, local.Y))
+            local_cuts.append(_cyl(clear_r, -OVERSHOOT_MM, s + OVERSHOOT_MM, local.X, local.Y))
         else:
             p[hi_i] = hi.normal[hi_i] * (half + c)
             direction = bd.Vector(*[-x for x in hi.normal])
-            start = bd.Vector(*p) - direction * 1.0
-            world_cuts.append(_teardrop(start, direction, face.normal, ins_r, ins_len + 1.0, roof_angle(lay),
+            start = bd.Vector(*p) - direction * OVERSHOOT_MM
+            world_cuts.append(_teardrop(start, direction, face.normal, ins_r, ins_len + OVERSHOOT_MM, roof_angle(lay),
                                         reach=s / 2 - lay.printer.min_wall_mm))
     part = bd.extrude(_panel_sketch(lay, face), s)
     if local_cuts:
@@ -403,8 +465,8 @@ def _mark_cut(m: Marking) -> bd.Part:
     sketch = bd.Text(m.text, font_size=m.size, font_style=bd.FontStyle.BOLD)
     if m.downward:
         sketch = bd.mirror(sketch, about=bd.Plane.XZ)
-    z0 = m.z - MARK_DEPTH_MM if not m.downward else m.z - 0.01
-    return bd.Pos(m.x, m.y, z0) * bd.Rot(0, 0, m.angle) * bd.extrude(sketch, MARK_DEPTH_MM + 0.01)
+    z0 = m.z - MARK_DEPTH_MM if not m.downward else m.z - COPLANAR_EPS_MM
+    return bd.Pos(m.x, m.y, z0) * bd.Rot(0, 0, m.angle) * bd.extrude(sketch, MARK_DEPTH_MM + COPLANAR_EPS_MM)
 
 
 def _mark_box(m: Marking, width: float, height: float, wall: float) -> bd.Part:
@@ -450,7 +512,7 @@ def place_marking(solid: bd.Part, plane: bd.Plane, text: str, candidates, discs,
             if not _outside(m, width, height, discs, band):
                 continue
             grown = plane * _mark_box(m, width, height, wall)
-            if (grown - solid).volume < 1e-6:
+            if (grown - solid).volume < VOLUME_EPS_MM3:
                 return m, grown
     return None, None
 
@@ -492,9 +554,10 @@ def ring_mark_candidates(lay: Layout, ring: RingLayout):
         lo = max(cap_r + lay.printer.clearance_mm, ring.r_seal + lead)
     discs = []
     if ring.latch_angle is not None:  # the plug's latch ear lies on the ring top there
+        ear = latch_ear_half_width(lay, ring, "inflation" in ring.plug)
         for r in range(int(lo), int(ring.r_screw) + 1, 2):
             x, y = _polar(float(r), ring.latch_angle)
-            discs.append((x, y, ring.tab_half_width))
+            discs.append((x, y, ear))
     start = 270.0
     if ring.inlet:
         bx, by = _polar(ring.r_boss, ring.boss_angle)
@@ -524,8 +587,16 @@ def panel_mark_candidates(lay: Layout, face):
     (where the ring tabs seat) are kept out of."""
     middle = lay.half + lay.c - lay.config.rim_width_mm / 2
     spots = []
-    for along in (0.0, 0.15 * lay.spec.size, -0.15 * lay.spec.size):
+    # a split panel's pieces: also the middle of each piece's stretch of rim (the spots above may miss a small piece)
+    extra = tuple(sorted({round((p[0] + p[1]) / 2, 3) for p in lay.panel_pieces(face)}
+                         | {round((p[2] + p[3]) / 2, 3) for p in lay.panel_pieces(face)})) if face in lay.splits else ()
+    for along in (0.0, 0.15 * lay.spec.size, -0.15 * lay.spec.size, *extra):
         for x, y, angle in ((along, -middle, 0.0), (along, middle, 180.0), (middle, along, 90.0), (-middle, along, 270.0)):
+            spots.append((x, y, angle, lay.s, False, "panel outer face (rim)"))
+    # and the strips over the neighbouring panels' ends (a corner piece's rim is crowded by its joint inserts)
+    strip = lay.half + lay.c + lay.s / 2
+    for along in extra:
+        for x, y, angle in ((along, -strip, 0.0), (along, strip, 180.0), (strip, along, 90.0), (-strip, along, 270.0)):
             spots.append((x, y, angle, lay.s, False, "panel outer face (rim)"))
     from fixators.layout import fitting_pocket_radius
 
@@ -537,3 +608,73 @@ def panel_mark_candidates(lay: Layout, face):
             bx, by = _polar(r.r_boss, r.boss_angle)
             discs.append((r.uv[0] + bx, r.uv[1] + by, boss))
     return spots, discs, None
+
+
+def _split_joint_cuts(lay: Layout, face, joint, role: str) -> bd.Part:
+    """The cutting tools of one split joint in one of its two pieces (fixator frame): ``role`` ``"insert"`` — the
+    heat-set insert's truncated-teardrop hole in the butt face; ``"pocket"`` — the screw's clearance hole through
+    the end wall and the pocket for its head, open to the outer face."""
+    from fixators.layout import INSERT_HOLE_EXTRA_MM, POCKET_ROOM_MM, SPLIT_END_WALL_MM
+    from fixators.screws import screw_length
+
+    plane = face_plane(face, lay.c, lay.half)
+    fast = lay.fastener
+    hole = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
+    along = 0 if joint.axis == "u" else 1
+    sign = joint.pocket_side if role == "pocket" else -joint.pocket_side  # into this piece
+
+    def point(depth: float, z: float) -> bd.Vector:
+        local = [0.0, 0.0, z]
+        local[along] = joint.at + sign * depth
+        local[1 - along] = joint.across
+        return plane.from_local_coords(tuple(local))
+
+    direction = point(1.0, joint.z) - point(0.0, joint.z)
+    reach = lay.s - joint.z - lay.printer.min_wall_mm
+    if role == "insert":
+        return _teardrop(point(-OVERSHOOT_MM, joint.z), direction, face.normal, fast["insert_hole_mm"] / 2,
+                         hole + OVERSHOOT_MM, roof_angle(lay), reach=reach)
+    length = screw_length(SPLIT_END_WALL_MM, hole, fast["insert_length_mm"], lay.config.fastener)[0]
+    pocket_len = length + fast["head_height_mm"] + POCKET_ROOM_MM
+    width = fast["head_diameter_mm"] + 2 * lay.printer.clearance_mm
+    floor = joint.z - width / 2
+    centre = [0.0, 0.0]
+    centre[along] = joint.at + sign * (SPLIT_END_WALL_MM + pocket_len / 2)
+    centre[1 - along] = joint.across
+    size = [0.0, 0.0]
+    size[along], size[1 - along] = pocket_len, width
+    pocket = plane * (bd.Pos(centre[0], centre[1], floor) * bd.Box(size[0], size[1], lay.s - floor + OVERSHOOT_MM,
+                                                                    align=_MIN))
+    through = _teardrop(point(-OVERSHOOT_MM, joint.z), direction, face.normal, fast["clearance_hole_mm"] / 2,
+                        OVERSHOOT_MM + SPLIT_END_WALL_MM + OVERSHOOT_MM, roof_angle(lay), reach=reach)
+    return pocket + through
+
+
+def panel_pieces(lay: Layout, face) -> list[bd.Part]:
+    """The panel of ``face`` as printed: the whole :func:`panel_part`, or, for a panel split to fit the bed
+    (:func:`fixators.layout.split_panel`), its pieces in :attr:`fixators.layout.PanelSplit.pieces` order, each with
+    its halves of the split joints (an insert in the butt face, or a screw pocket).
+
+        >>> [p.volume > 0 for p in panel_pieces(lay, Face.PZ)]   # doctest: +SKIP
+    """
+    whole = panel_part(lay, face)
+    split = lay.splits.get(face)
+    if split is None:
+        return [whole]
+    plane = face_plane(face, lay.c, lay.half)
+    outline = lay.panel_bounds(face)
+    parts = []
+    for k, (u0, u1, v0, v1) in enumerate(split.pieces):
+        # the cell, grown past the outline on its outer sides (never a face on the outline)
+        u0 -= OVERSHOOT_MM if u0 == outline[0] else 0.0
+        u1 += OVERSHOOT_MM if u1 == outline[1] else 0.0
+        v0 -= OVERSHOOT_MM if v0 == outline[2] else 0.0
+        v1 += OVERSHOOT_MM if v1 == outline[3] else 0.0
+        cell = plane * (bd.Pos((u0 + u1) / 2, (v0 + v1) / 2, -OVERSHOOT_MM)
+                        * bd.Box(u1 - u0, v1 - v0, lay.s + 2 * OVERSHOOT_MM, align=_MIN))
+        piece = whole & cell
+        for joint in split.joints:
+            if k in joint.pieces:
+                piece = piece - _split_joint_cuts(lay, face, joint, "insert" if k == joint.pieces[0] else "pocket")
+        parts.append(piece)
+    return parts

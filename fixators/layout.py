@@ -16,7 +16,7 @@ Geometry of a ring in its local frame (x = u, y = v, z = outward normal, the fac
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from bricks import BrickSpec, Face, RingGeometry
 from fixators.errors import FixatorError
@@ -119,6 +119,13 @@ class RingLayout:
     latch_angle: float | None = None
     """The plug's positive latch: the screw angle of this ring whose screw also passes the ear of the plug's cap
     (None without a plug)."""
+    latch_ear_mm: float = 0.0
+    """Thickness of the plug's latch ear that its screw clamps on the tab (0 without a latch): the sealing plug's 4 mm
+    cap; under the thick cap of an inflation plug the ear is counterbored down to the least thickness ≥ 4 mm for which
+    a stock screw fits (:func:`_latch_ear`)."""
+    r_channel: float = 0.0
+    """Radius of the inlet channel's axis where it rises through the tube (the inlet ring; 0 for others): the
+    annulus's middle, moved outward when the plug's seal bore would leave less than a min wall (:func:`_channel_radius`)."""
 
     @property
     def label(self) -> str:
@@ -148,6 +155,8 @@ class Layout:
     ports: dict[str, str]
     joints: tuple[tuple[Face, Face, float], ...]  # (higher, lower, position along the shared edge)
     arms: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    splits: dict[Face, PanelSplit] = field(default_factory=dict)
+    """Panels too large for the printer's bed and how they are cut into joined pieces (:func:`split_panel`)."""
 
     @property
     def half(self) -> float:
@@ -172,12 +181,26 @@ class Layout:
             return self.extent(face, axis_name(side))
         return self.half
 
+    def panel_bounds(self, face: Face) -> tuple[float, float, float, float]:
+        """``(u_lo, u_hi, v_lo, v_hi)`` of ``face``'s panel outline in its face frame, mm (:meth:`side_extent` on the
+        four sides)."""
+        sides = [self.side_extent(face, Face.from_normal(tuple(sign * x for x in axis)))
+                 for axis in (face.u_axis, face.v_axis) for sign in (-1, 1)]
+        return (-sides[0], sides[1], -sides[2], sides[3])
 
-def _angle_ok(points: list[tuple[float, float]], bound: float, others: list[tuple[tuple[float, float], float]]) -> float:
-    """Least slack of ``points`` against the square bound and the keep-out discs ``others`` (negative: violated)."""
+    def panel_pieces(self, face: Face) -> tuple[tuple[float, float, float, float], ...]:
+        """The pieces ``(u0, u1, v0, v1)`` the panel of ``face`` is printed in: one, or its split's."""
+        split = self.splits.get(face)
+        return split.pieces if split is not None else (self.panel_bounds(face),)
+
+
+def _angle_ok(points: list[tuple[float, float]], bound: tuple[float, float, float, float],
+              others: list[tuple[tuple[float, float], float]]) -> float:
+    """Least slack of ``points`` against the rectangle ``bound`` (how far it reaches along −u, +u, −v, +v) and the
+    keep-out discs ``others`` (negative: violated)."""
     slack = math.inf
     for p in points:
-        slack = min(slack, bound - abs(p[0]), bound - abs(p[1]))
+        slack = min(slack, bound[1] - p[0], p[0] + bound[0], bound[3] - p[1], p[1] + bound[2])
         for centre, keep in others:
             slack = min(slack, math.dist(p, centre) - keep)
     return slack
@@ -457,26 +480,32 @@ def _plug_gland(g: RingGeometry, index: int, dims: _Dims, config: FixatorConfig,
 
 def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorConfig, ports: dict[str, str],
                  held_geos: list[RingGeometry], all_labels: list[str],
-                 placed: dict[Face, list[tuple[float, float]]]) -> RingLayout:
+                 placed: dict[Face, list[tuple[float, float]]], panel_faces: tuple[Face, ...],
+                 joint_keepouts: dict[Face, list] | None = None) -> RingLayout:
     """One held ring: its seat, its screw angles (and the inlet boss), clear of what ``placed`` holds on its face,
-    which it extends with its own screws and boss."""
+    which it extends with its own screws and boss, and of ``joint_keepouts`` (the panel-joint inserts in its panel's
+    end faces, when :func:`plan_layout` had to move the screws for them)."""
     half, c, wall, clr, insert_r, a, boss_r = dims.half, dims.c, dims.wall, dims.clr, dims.insert_r, dims.a, dims.boss_r
     index = all_labels.index(g.label)
     uv = spec.rings[index].center
     r_spigot, r_hole, r_screw, r_collar, same_face = _seat_radii(spec, g, index, dims, held_geos, all_labels)
-    bound = half + c - dims.insert_outer / 2 - wall
+    # the panel reaches half + c towards a side with a panel, only to the cube edge where there is none (a cured brick)
+    reach = [half + c if Face.from_normal(tuple(sign * x for x in axis)) in panel_faces else half
+             for axis in (g.face.u_axis, g.face.v_axis) for sign in (-1, 1)]
+    bound = tuple(r - dims.insert_outer / 2 - wall for r in reach)
     tab_half = dims.head_r + TAB_RIM_MM
     keepouts = [(ouv, max(o.r_out + SPIGOT_WALL_MM + clr + tab_half + TAB_GAP_MM,
                           o.r_out + SPIGOT_WALL_MM + clr + insert_r + wall)) for o, ouv in same_face]
     # screws and fitting bosses already placed on this face keep their distance too
     keepouts += [(p, 2 * tab_half + clr) for p in placed.get(g.face, [])]
+    screw_keepouts = keepouts + list((joint_keepouts or {}).get(g.face, []))
     is_inlet = g.label == ports["inlet"]
     boss_angle = None
     r_boss = 0.0
     avoid: tuple[float, ...] = ()
     if is_inlet:
         r_boss = g.r_in + a + BOSS_INSET_MM + boss_r
-        choice = _choose_angles(uv, r_boss, 1, half + c - boss_r - wall,
+        choice = _choose_angles(uv, r_boss, 1, tuple(r - boss_r - wall for r in reach),
                                 [(p, k - tab_half + boss_r + BOSS_GAP_MM) for p, k in keepouts])
         boss_angle = choice[1][0]
         avoid = (boss_angle,)
@@ -484,7 +513,7 @@ def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorC
     gap = math.degrees(2 * math.asin(min(1.0, chord / (2 * r_screw)))) if is_inlet else 0.0
     best = None
     for count in (3, 2):
-        choice = _choose_angles(uv, r_screw, count, bound, keepouts, avoid, gap)
+        choice = _choose_angles(uv, r_screw, count, bound, screw_keepouts, avoid, gap)
         if choice is not None and choice[0] >= 0:
             best = choice
             break
@@ -502,12 +531,43 @@ def _ring_layout(spec: BrickSpec, g: RingGeometry, dims: _Dims, config: FixatorC
             else "inflation" if g.label == infl else None)
     recess = fitting_recess(config) if is_inlet else 0.0
     gland, r_seal = (_plug_gland(g, index, dims, config, r_spigot, recess) if plug else (None, 0.0))
+    r_channel = _channel_radius(g, dims, config, plug, r_seal, ports, held_geos) if is_inlet else 0.0
+    ear = _latch_ear(plug, dims, recess, config)
     return RingLayout(
         index=index, geo=g, uv=tuple(uv), r_in=g.r_in, r_out=g.r_out, knife_h=KNIFE_HEIGHT_MM, knife_a=a, c=c, s=dims.s,
         f=dims.f, r_bore=g.r_in + a, r_tube=g.r_out - a, r_spigot=r_spigot, r_hole=r_hole, r_screw=r_screw,
         r_collar=r_collar, screw_angles=best[1], tab_half_width=tab_half, inlet=is_inlet, boss_angle=boss_angle,
-        r_boss=r_boss, recess=recess, plug=plug, gland=gland, r_seal=r_seal,
-        latch_angle=_latch_angle(best[1], boss_angle) if _latchable(plug, dims, recess) else None)
+        r_boss=r_boss, recess=recess, plug=plug, gland=gland, r_seal=r_seal, r_channel=r_channel,
+        latch_angle=_latch_angle(best[1], boss_angle) if ear else None, latch_ear_mm=ear or 0.0)
+
+
+def _channel_radius(g: RingGeometry, dims: _Dims, config: FixatorConfig, plug: str | None, r_seal: float,
+                    ports: dict[str, str], held_geos: list[RingGeometry]) -> float:
+    """Radius of the inlet channel's axis in the inlet ring's tube: the annulus's middle, or, when the ring also
+    carries a plug whose O-ring seal bore (wider than the plain bore) comes within a min wall of the channel, just
+    far enough outward — still a min wall inside the tube. Raises :class:`FixatorError` with fixes that work when
+    the tube is too narrow for both.
+
+        >>> _channel_radius(g, dims, FixatorConfig(), None, 0.0, ports, held)   # (r_in + r_out) / 2
+    """
+    r_mid = 0.5 * (g.r_in + g.r_out)
+    half = config.inlet_channel_diameter_mm / 2
+    least = r_seal + dims.wall + half
+    if plug is None or least <= r_mid:
+        return r_mid
+    most = g.r_out - dims.a - dims.wall - half
+    if least <= most + 1e-9:
+        return least
+    field = "illumination_ring" if plug.startswith("sealing") else "inflation_ring"
+    others = [h.label for h in held_geos if h.label != g.label]
+    free = [h.label for h in held_geos if h.label not in (g.label, ports["illumination"], ports["inflation"])
+            and h.r_out - h.r_in - 2 * dims.a >= config.inlet_channel_diameter_mm + 2 * dims.wall]
+    fixes = ([f"fixator.inlet_ring one of {', '.join(free)}"] if free else []) + (
+        [f"fixator.{field} one of {', '.join(others)}"] if others else []) + [
+        f"a ring ≥ {least + half + dims.wall + dims.a - g.r_in:.2f} mm wide"]
+    raise FixatorError(f"fixator.inlet_ring: ring {g.label} carries the inlet channel ({2 * half:g} mm) and the {plug} plug, "
+                       f"whose O-ring seal bore (Ø{2 * r_seal:.2f} mm) leaves no {dims.wall:g} mm wall to it in the "
+                       f"{g.r_out - g.r_in:g} mm wide ring; fixes that work: " + "; or ".join(fixes))
 
 
 LATCH_CAP_MM = 4.0
@@ -515,18 +575,33 @@ LATCH_CAP_MM = 4.0
 with the cap and lies on the ring's tab."""
 
 
-def _latchable(plug: str | None, dims: _Dims, recess: float) -> bool:
-    """Whether a ring's plug gets the positive latch: a plain sealing plug (the inflation plug's cap is as thick as
-    its recessed fitting, so an ear through its full height would need a screw longer than stock), and a stock
-    screw that goes through ear and tab (:func:`fixators.build.screw_length`)."""
-    if plug != "sealing":
-        return False
-    from fixators.build import MIN_ENGAGEMENT, SCREW_FLOOR_MM, STANDARD_SCREW_LENGTHS
+LATCH_EAR_STEP_MM = 0.5
+"""Step of the search for a counterbored latch ear's clamped thickness (two FDM layers, ten SLA layers)."""
 
-    clamped = dims.f + recess + LATCH_CAP_MM
+
+def _latch_ear(plug: str | None, dims: _Dims, recess: float, config: FixatorConfig) -> float | None:
+    """The clamped thickness of a ring's plug latch ear, or None when the plug gets no latch: the sealing plug's ear
+    is its plain 4 mm cap; a plug with the inflation port has a cap as thick as its recessed fitting, and its ear,
+    as tall as that cap (so it prints on the bed), is counterbored down to the least thickness ≥ 4 mm
+    (:data:`LATCH_EAR_STEP_MM` steps) for which a stock screw goes through ear and tab
+    (:func:`fixators.screws.screw_length`) — 4 mm on a plain ring, 6 mm on the inlet ring's 14 mm tab (M3×25).
+
+        >>> _latch_ear("sealing", dims, 0.0, FixatorConfig())
+        4.0
+    """
+    if plug is None:
+        return None
+    from fixators.screws import MIN_ENGAGEMENT, SCREW_FLOOR_MM, STANDARD_SCREW_LENGTHS
+
+    cap = LATCH_CAP_MM + (fitting_recess(config) if "inflation" in plug else 0.0)
     hole = dims.insert_length + INSERT_HOLE_EXTRA_MM
-    return any(clamped + MIN_ENGAGEMENT * dims.insert_length - 1e-9 <= n <= clamped + hole - SCREW_FLOOR_MM + 1e-9
-               for n in STANDARD_SCREW_LENGTHS)
+    for k in range(int(round((cap - LATCH_CAP_MM) / LATCH_EAR_STEP_MM)) + 1):
+        ear = LATCH_CAP_MM + k * LATCH_EAR_STEP_MM
+        clamped = dims.f + recess + ear
+        if any(clamped + MIN_ENGAGEMENT * dims.insert_length - 1e-9 <= n <= clamped + hole - SCREW_FLOOR_MM + 1e-9
+               for n in STANDARD_SCREW_LENGTHS):
+            return ear
+    return None
 
 
 def _latch_angle(screw_angles: tuple[float, ...], boss_angle: float | None) -> float:
@@ -573,29 +648,116 @@ def _joint_clear(lo: Face, hi: Face, t: float, keepouts: list[tuple[tuple[float,
     return least - (dims.insert_outer / 2 + dims.wall)
 
 
-def _panels_and_joints(spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...],
-                       rings: tuple[RingLayout, ...], dims: _Dims, hole_depth: float):
-    """Panels on every free face (held, or bare); none where a cured neighbour sits or a ring is not held. Two
-    screws join each pair of adjacent panels along their shared edge, placed (:data:`JOINT_POSITIONS`) clear of
-    the lower panel's ring screws."""
-    panel_faces = tuple(face for face in Face
-                        if face not in against and (face in held or not spec.rings_on(face)))
-    joints = []
+def _panel_faces(spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...]) -> tuple[Face, ...]:
+    """Panels on every free face (held, or bare); none where a cured neighbour sits or a ring is not held."""
+    return tuple(face for face in Face if face not in against and (face in held or not spec.rings_on(face)))
+
+
+def _panel_pairs(panel_faces: tuple[Face, ...]) -> list[tuple[Face, Face]]:
+    """Every pair (higher, lower) of adjacent panels: they share a cube edge, the higher overlaps the lower."""
+    pairs = []
     for i, fa in enumerate(panel_faces):
         for fb in panel_faces[i + 1:]:
-            if axis_name(fa) == axis_name(fb):
-                continue
-            hi, lo = (fa, fb) if PRIORITY[axis_name(fa)] > PRIORITY[axis_name(fb)] else (fb, fa)
-            keepouts = []
-            for r in (r for r in rings if r.geo.face == lo):
-                keepouts.append((r.uv, r.r_hole))
-                keepouts += [((r.uv[0] + r.r_screw * math.cos(math.radians(a)), r.uv[1] + r.r_screw * math.sin(math.radians(a))),
-                              dims.insert_outer / 2) for a in r.screw_angles]
-            best = max(JOINT_POSITIONS, key=lambda f: (min(_joint_clear(lo, hi, s * f * spec.size, keepouts, dims, hole_depth)
-                                                           for s in (-1, 1)) >= 0, -JOINT_POSITIONS.index(f)))
-            for sign in (-1, 1):
-                joints.append((hi, lo, sign * best * spec.size))
-    return panel_faces, tuple(joints)
+            if axis_name(fa) != axis_name(fb):
+                pairs.append((fa, fb) if PRIORITY[axis_name(fa)] > PRIORITY[axis_name(fb)] else (fb, fa))
+    return pairs
+
+
+JOINT_KEEPOUT_STEP_MM = 1.0
+"""Spacing of the points along a panel-joint insert hole that the ring screws keep clear of (finer than an insert's
+radius, so no screw slips between two points)."""
+
+
+def _joint_keepouts(spec: BrickSpec, panel_faces: tuple[Face, ...], fraction: float, dims: _Dims,
+                    hole_depth: float) -> dict[Face, list[tuple[tuple[float, float], float]]]:
+    """Keep-outs (centre, radius) on each lower panel for its ring screws: points along the panel-joint insert holes
+    at ``± fraction × size`` on its edges, each the radius of two pressed-in inserts and a min wall."""
+    out: dict[Face, list[tuple[tuple[float, float], float]]] = {}
+    keep = dims.insert_outer + dims.wall
+    steps = int(math.ceil(hole_depth / JOINT_KEEPOUT_STEP_MM))
+    for hi, lo in _panel_pairs(panel_faces):
+        edge_axis = ({"x", "y", "z"} - {axis_name(hi), axis_name(lo)}).pop()
+        for sign in (-1, 1):
+            for k in range(steps + 1):
+                depth = min(k * JOINT_KEEPOUT_STEP_MM, hole_depth)
+                p = [0.0, 0.0, 0.0]
+                p["xyz".index(edge_axis)] = sign * fraction * spec.size
+                p = [p[i] + (dims.half + dims.c - depth) * hi.normal[i] for i in range(3)]
+                uv = (sum(a * b for a, b in zip(p, lo.u_axis)), sum(a * b for a, b in zip(p, lo.v_axis)))
+                out.setdefault(lo, []).append((uv, keep))
+    return out
+
+
+def _panels_and_joints(spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...],
+                       rings: tuple[RingLayout, ...], dims: _Dims, hole_depth: float,
+                       positions: tuple[float, ...] = JOINT_POSITIONS):
+    """Panels on every free face (:func:`_panel_faces`). Two screws join each pair of adjacent panels along their
+    shared edge, placed (``positions``, fractions of the side) clear of the lower panel's ring screws when one is;
+    also returns the lower panels where none is."""
+    panel_faces = _panel_faces(spec, held, against)
+    joints = []
+    blocked: list[Face] = []
+    for hi, lo in _panel_pairs(panel_faces):
+        keepouts = []
+        for r in (r for r in rings if r.geo.face == lo):
+            keepouts.append((r.uv, r.r_hole))
+            keepouts += [((r.uv[0] + r.r_screw * math.cos(math.radians(a)), r.uv[1] + r.r_screw * math.sin(math.radians(a))),
+                          dims.insert_outer / 2) for a in r.screw_angles]
+        slack = {f: min(_joint_clear(lo, hi, s * f * spec.size, keepouts, dims, hole_depth) for s in (-1, 1))
+                 for f in positions}
+        best = max(positions, key=lambda f: (slack[f] >= 0, -positions.index(f)))
+        if slack[best] < 0 and lo not in blocked:
+            blocked.append(lo)
+        for sign in (-1, 1):
+            joints.append((hi, lo, sign * best * spec.size))
+    return panel_faces, tuple(joints), tuple(blocked)
+
+
+def _rings_and_joints(spec: BrickSpec, held: tuple[Face, ...], against: tuple[Face, ...], dims: _Dims,
+                      config: FixatorConfig, ports: dict[str, str], held_geos: list[RingGeometry],
+                      all_labels: list[str], hole_depth: float):
+    """The ring layouts and the panel joints. When a joint's insert cannot clear the ring screws of its lower panel
+    (small bricks), the screws are chosen again around the inserts of each joint position in turn
+    (:data:`JOINT_POSITIONS`) until every joint is clear; the lower panels still blocked are returned (none: ok)."""
+    faces = _panel_faces(spec, held, against)
+    placed: dict[Face, list[tuple[float, float]]] = {}  # screws and bosses of the rings laid out so far, per face
+    rings = tuple(_ring_layout(spec, g, dims, config, ports, held_geos, all_labels, placed, faces) for g in held_geos)
+    panel_faces, joints, blocked = _panels_and_joints(spec, held, against, rings, dims, hole_depth)
+    if not blocked:
+        return rings, panel_faces, joints, blocked
+    for fraction in JOINT_POSITIONS:
+        keep = _joint_keepouts(spec, panel_faces, fraction, dims, hole_depth)
+        placed = {}
+        try:
+            moved = tuple(_ring_layout(spec, g, dims, config, ports, held_geos, all_labels, placed, faces, keep)
+                          for g in held_geos)
+        except FixatorError:
+            continue
+        _, moved_joints, still = _panels_and_joints(spec, held, against, moved, dims, hole_depth, (fraction,))
+        if not still:
+            return moved, panel_faces, moved_joints, still
+    return rings, panel_faces, joints, blocked
+
+
+def _blocked_joints_error(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces, against_cured,
+                          blocked: tuple[Face, ...], rings: tuple[RingLayout, ...], suggest: bool) -> FixatorError:
+    """The error for panel-joint inserts that collide with ring screws at every joint position, with the fastener
+    sizes that do lay out (each tried, if ``suggest``)."""
+    works = []
+    for size in fastener_table() if suggest else ():
+        if size == config.fastener:
+            continue
+        try:
+            _plan_layout(spec, printer, config.model_copy(update={"fastener": size}), held_faces, against_cured, False)
+        except FixatorError:
+            continue
+        works.append(size)
+    labels = ", ".join(r.label for r in rings if r.geo.face in blocked)
+    fixes = (f"fixes that work: fixator.fastener = {' or '.join(repr(w) for w in works)}" if works else
+             "no other stock fastener size clears them (a larger brick or rings farther from the cube edges do)")
+    return FixatorError(f"fixator.fastener: on this {spec.size:g} mm brick the {config.fastener} panel-joint inserts in "
+                        f"the end faces of panel(s) {', '.join(f.value for f in blocked)} collide with the screws of "
+                        f"ring(s) {labels} at every joint position along the edges; {fixes}")
 
 
 def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces=None,
@@ -606,6 +768,13 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
 
         >>> plan_layout(spec, PrinterConfig().settings(), FixatorConfig()).ports["inlet"]   # doctest: +SKIP
     """
+    return _plan_layout(spec, printer, config, held_faces, against_cured, suggest=True)
+
+
+def _plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig, held_faces, against_cured,
+                 suggest: bool) -> Layout:
+    """:func:`plan_layout`; ``suggest``: whether an error for colliding joint inserts tries other fasteners for its
+    fixes (not when it is itself such a try)."""
     if spec.model != "shell":
         raise FixatorError("fixator: the fixator holds shell-model rings (r_in, r_out); this brick uses the sheet model")
     geos = list(spec.ring_geometries())
@@ -616,10 +785,188 @@ def plan_layout(spec: BrickSpec, printer: PrinterSettings, config: FixatorConfig
     dims = _dimensions(spec, printer, config, fastener)
     pin_zone = config.pin_zone_mm if config.pin_zone_mm is not None else dims.c * math.sqrt(2.0) + PIN_ZONE_EXTRA_MM
     ports = _assign_ports(config, geos, held_geos, dims)
-    placed: dict[Face, list[tuple[float, float]]] = {}
-    rings = tuple(_ring_layout(spec, g, dims, config, ports, held_geos, all_labels, placed) for g in held_geos)
-    panel_faces, joints = _panels_and_joints(spec, held, against, rings, dims,
-                                             fastener["insert_length_mm"] + INSERT_HOLE_EXTRA_MM)
-    return Layout(spec=spec, printer=printer, config=config, rings=rings, panel_faces=panel_faces, held_faces=held,
-                  c=dims.c, s=dims.s, pin_zone=pin_zone, fastener=fastener,
-                  ports=ports, joints=joints)
+    rings, panel_faces, joints, blocked = _rings_and_joints(spec, held, against, dims, config, ports, held_geos,
+                                                            all_labels, fastener["insert_length_mm"] + INSERT_HOLE_EXTRA_MM)
+    if blocked:
+        raise _blocked_joints_error(spec, printer, config, held_faces, against_cured, blocked, rings, suggest)
+    lay = Layout(spec=spec, printer=printer, config=config, rings=rings, panel_faces=panel_faces, held_faces=held,
+                 c=dims.c, s=dims.s, pin_zone=pin_zone, fastener=fastener,
+                 ports=ports, joints=joints)
+    splits = {face: split for face in panel_faces if (split := split_panel(lay, face)) is not None}
+    return replace(lay, splits=splits) if splits else lay
+
+
+SPLIT_END_WALL_MM = 4.0
+"""Wall between a split joint's screw pocket and the butt face, which the joint screw clamps against the other
+piece: as thick as a ring tab, so the same stock screw (M3×8 for M3) reaches half into the insert."""
+POCKET_ROOM_MM = 1.0
+"""A split joint's pocket is the screw's length plus its head plus this long: room to put the screw in along its
+axis before it enters the clearance hole."""
+SPLIT_STEP_MM = 0.5
+"""Step of the search for a cut position along a panel (finer than any keep-out, coarse enough to stay fast)."""
+
+
+@dataclass(frozen=True)
+class SplitJoint:
+    """A screwed butt joint across one cut of a split panel (face frame of the panel, mm): the cut is the line
+    ``axis`` (``"u"`` or ``"v"``) = ``at``; the joint sits at ``across`` along the cut, in a stretch of rim
+    ``width`` wide. The screw lies in the panel plane ``z`` above the panel's inner face: its head in a pocket open to
+    the outer face of piece ``pieces[1]`` (on the ``pocket_side`` of the cut, ±1), its thread in a heat-set insert in
+    the butt face of piece ``pieces[0]``."""
+
+    axis: str
+    at: float
+    across: float
+    width: float
+    pocket_side: int
+    z: float
+    pieces: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class PanelSplit:
+    """A panel too large for the printer's bed, cut along straight lines (``u_cuts``, ``v_cuts``, face frame) into
+    ``pieces`` (``(u0, u1, v0, v1)`` each, the panel's outline at the outer sides), joined by ``joints``."""
+
+    face: Face
+    u_cuts: tuple[float, ...]
+    v_cuts: tuple[float, ...]
+    pieces: tuple[tuple[float, float, float, float], ...]
+    joints: tuple[SplitJoint, ...]
+
+
+def _allowed(lo: float, hi: float, excluded: list[tuple[float, float]]) -> list[float]:
+    """Cut positions on the :data:`SPLIT_STEP_MM` grid (from 0) in ``[lo, hi]`` outside every open interval of
+    ``excluded``."""
+    first, last = math.ceil(lo / SPLIT_STEP_MM - 1e-9), math.floor(hi / SPLIT_STEP_MM + 1e-9)
+    return [k * SPLIT_STEP_MM for k in range(first, last + 1)
+            if not any(a < k * SPLIT_STEP_MM < b for a, b in excluded)]
+
+
+def _cuts(lo: float, hi: float, limit: float, allowed: list[float]) -> tuple[float, ...] | None:
+    """Fewest cuts (from ``allowed``) that leave every piece of ``[lo, hi]`` at most ``limit`` long; one cut as near
+    the middle as allowed, more greedily as far as each piece may reach. None if the allowed positions cannot."""
+    if hi - lo <= limit + 1e-9:
+        return ()
+    if (hi - lo) <= 2 * limit + 1e-9:
+        ok = [c for c in allowed if c - lo <= limit + 1e-9 and hi - c <= limit + 1e-9]
+        return (min(ok, key=lambda c: (abs(c - (lo + hi) / 2), c)),) if ok else None
+    cuts, start = [], lo
+    while hi - start > limit + 1e-9:
+        ok = [c for c in allowed if start < c <= start + limit + 1e-9]
+        if not ok:
+            return None
+        start = max(ok)
+        cuts.append(start)
+    return tuple(cuts)
+
+
+def _split_dims(fastener: dict, wall: float, clr: float, s: float, size: str) -> dict[str, float] | None:
+    """A split joint's numbers for this fastener: the screw axis height, pocket width and length, the reach of the
+    joint on either side of the cut, the least rim width it needs; None if the panel is too thin for it."""
+    from fixators.screws import screw_length
+
+    head_r = fastener["head_diameter_mm"] / 2
+    z = wall + head_r + clr  # the pocket's floor keeps a min wall under the screw head
+    if z + fastener["insert_outer_mm"] / 2 + wall > s + 1e-9:
+        return None
+    hole = fastener["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
+    length = screw_length(SPLIT_END_WALL_MM, hole, fastener["insert_length_mm"], size)[0]
+    pocket = length + fastener["head_height_mm"] + POCKET_ROOM_MM
+    width = 2 * (head_r + clr)
+    reach = max(SPLIT_END_WALL_MM + pocket, hole) + wall
+    return {"z": z, "pocket_width": width, "pocket_length": pocket, "reach": reach,
+            "need": max(width, fastener["insert_outer_mm"]) + 2 * wall,
+            "keep": reach + max(head_r, fastener["insert_outer_mm"] / 2) + wall}
+
+
+def _fits_bed(du: float, dv: float, s: float, bed: tuple[float, float, float]) -> bool:
+    """Whether a flat ``du × dv × s`` piece fits the bed lying flat (x and y may swap)."""
+    return s <= bed[2] + 1e-9 and ((du <= bed[0] + 1e-9 and dv <= bed[1] + 1e-9) or
+                                   (du <= bed[1] + 1e-9 and dv <= bed[0] + 1e-9))
+
+
+def _cut_keepouts(lay: Layout, face: Face, k: int, d: dict[str, float]) -> list[tuple[float, float]]:
+    """Where a cut across face coordinate ``k`` (0: u, 1: v) may not run: near a ring's collar or inlet boss, and near
+    a panel-to-panel joint on the edges the cut crosses (with the split joint's reach on either side)."""
+    out = []
+    for r in (r for r in lay.rings if r.geo.face == face):
+        reach = r.r_collar + d["reach"]
+        out.append((r.uv[k] - reach, r.uv[k] + reach))
+        if r.inlet:
+            boss = (r.uv[0] + r.r_boss * math.cos(math.radians(r.boss_angle)),
+                    r.uv[1] + r.r_boss * math.sin(math.radians(r.boss_angle)))
+            keep = fitting_pocket_radius(lay.config, lay.printer) + lay.printer.min_wall_mm + d["reach"]
+            out.append((boss[k] - keep, boss[k] + keep))
+    axis = face.u_axis if k == 0 else face.v_axis
+    world = max(range(3), key=lambda i: abs(axis[i]))
+    for hi, lo, t in lay.joints:
+        if face in (hi, lo) and "xyz".index(({"x", "y", "z"} - {axis_name(hi), axis_name(lo)}).pop()) == world:
+            out.append((axis[world] * t - d["keep"], axis[world] * t + d["keep"]))
+    return out
+
+
+def _split_joints(lay: Layout, us: tuple[float, ...], vs: tuple[float, ...], d: dict[str, float]):
+    """The joints across the cuts ``us[1:-1]`` and ``vs[1:-1]``: one in every stretch of rim a cut crosses (between
+    the cuts across it); None when a stretch is too narrow for one."""
+    inner = lay.half + lay.c - lay.config.rim_width_mm
+    nu = len(us) - 1
+    joints = []
+    for axis, cuts, others in (("u", us[1:-1], vs), ("v", vs[1:-1], us)):
+        ends = (us[0], us[-1]) if axis == "u" else (vs[0], vs[-1])
+        for ci, c in enumerate(cuts):
+            # the pocket goes into the piece towards the panel's middle (the larger one): the small end piece keeps
+            # only insert holes, which leaves it room for its part number
+            side = -1 if c > (ends[0] + ends[1]) / 2 else 1
+            for band in range(len(others) - 1):
+                b0, b1 = others[band], others[band + 1]
+                for a, b in ((others[0], -inner), (inner, others[-1])):
+                    lo, hi = max(a, b0), min(b, b1)
+                    if hi <= lo:
+                        continue
+                    if hi - lo < d["need"] - 1e-9:
+                        return None
+                    minus, plus = ((band * nu + ci, band * nu + ci + 1) if axis == "u"
+                                   else (ci * nu + band, (ci + 1) * nu + band))
+                    pieces = (minus, plus) if side > 0 else (plus, minus)
+                    joints.append(SplitJoint(axis=axis, at=c, across=(lo + hi) / 2, width=hi - lo, pocket_side=side,
+                                             z=d["z"], pieces=pieces))
+    return tuple(joints)
+
+
+def split_panel(lay: Layout, face: Face) -> PanelSplit | None:
+    """How the panel of ``face`` is cut into pieces that fit the printer's bed lying flat: straight cuts clear of
+    the ring collars, the inlet boss and the panel-to-panel joints, the fewest pieces (bed axes either way), each
+    cut joined by a pocket screw into a heat-set insert in every stretch of rim it crosses. None if the panel fits
+    whole, or if no such cut exists (the build-volume check then reports the panel).
+
+        >>> split_panel(plan_layout(spec_200mm, PrinterConfig().settings(), FixatorConfig()), Face.PZ).u_cuts
+        (-91.0,)
+    """
+    bed = lay.printer.build_volume_mm
+    u_lo, u_hi, v_lo, v_hi = lay.panel_bounds(face)
+    if _fits_bed(u_hi - u_lo, v_hi - v_lo, lay.s, bed):
+        return None
+    d = _split_dims(lay.fastener, lay.printer.min_wall_mm, lay.printer.clearance_mm, lay.s, lay.config.fastener)
+    if d is None:
+        return None
+    inner = lay.half + lay.c - lay.config.rim_width_mm
+    best = None
+    for lim_u, lim_v in ((bed[0], bed[1]), (bed[1], bed[0])):
+        cu = _cuts(u_lo, u_hi, lim_u, _allowed(max(u_lo + d["reach"], -inner), min(u_hi - d["reach"], inner),
+                                               _cut_keepouts(lay, face, 0, d)))
+        cv = _cuts(v_lo, v_hi, lim_v, _allowed(max(v_lo + d["reach"], -inner), min(v_hi - d["reach"], inner),
+                                               _cut_keepouts(lay, face, 1, d)))
+        if cu is not None and cv is not None and (best is None or (len(cu) + 1) * (len(cv) + 1) < best[0]):
+            best = ((len(cu) + 1) * (len(cv) + 1), cu, cv)
+    if best is None:
+        return None
+    us, vs = (u_lo, *best[1], u_hi), (v_lo, *best[2], v_hi)
+    nu, nv = len(us) - 1, len(vs) - 1
+    if any(0 < i < nu - 1 and 0 < j < nv - 1 for i in range(nu) for j in range(nv)):
+        return None  # a piece off the outline holds no rim
+    joints = _split_joints(lay, us, vs, d)
+    if joints is None:
+        return None
+    pieces = tuple((us[i], us[i + 1], vs[j], vs[j + 1]) for j in range(nv) for i in range(nu))
+    return PanelSplit(face=face, u_cuts=best[1], v_cuts=best[2], pieces=pieces, joints=joints)

@@ -3,7 +3,8 @@ part has debossed on a non-functional face.
 
 A part number is ``LF-<variant>-<code>``: the fixator variant (``v1``, ``v2`` … as the fixator stage names them)
 and a code from the part's name — ``P`` panel, ``R`` ring, ``S`` sealing plug, ``I`` inflation plug, then the face
-(``PX`` = +x, ``MZ`` = −z) and, for rings and plugs, the ring's index on that face::
+(``PX`` = +x, ``MZ`` = −z) and, for rings and plugs, the ring's index on that face (for the pieces of a panel split to
+fit the bed, the piece's index: ``panel_pz1`` is ``LF-v1-PPZ1``)::
 
     >>> part_number("v1", "ring_px0"), part_number("v2", "plug_sealing_mz0"), part_number("v1", "panel_py")
     ('LF-v1-RPX0', 'LF-v2-SMZ0', 'LF-v1-PPY')

@@ -16,6 +16,7 @@ AS568 O-ring sizes in ``fixators/data/as568.csv``.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from dataclasses import dataclass
 from functools import cache
@@ -192,3 +193,41 @@ class FixatorConfig(BaseModel):
         if value not in FITTINGS:
             raise ValueError(f"unknown fitting {value!r}; must be one of {_choices(FITTINGS)}")
         return value
+
+
+def fits(size: tuple[float, float, float], volume: tuple[float, float, float], upright: bool = False) -> tuple[bool, str]:
+    """Whether an axis-aligned box fits the build volume in some axis-aligned orientation (``upright``: z stays z,
+    only x and y may swap — a part in its print pose); else which axis fails.
+
+        >>> fits((215.0, 215.0, 8.0), (218.0, 123.0, 250.0), upright=True)[0]
+        False
+    """
+    best = None
+    perms = [(0, 1, 2), (1, 0, 2)] if upright else list(itertools.permutations(range(3)))
+    for perm in perms:
+        excess = [size[perm[k]] - volume[k] for k in range(3)]
+        worst = max(excess)
+        if best is None or worst < best[0]:
+            best = (worst, perm, excess)
+    worst, perm, excess = best
+    if worst <= 1e-6:
+        return True, ""
+    k = max(range(3), key=lambda axis: excess[axis])
+    return False, (f"{size[perm[k]]:.1f} mm along {'xyz'[perm[k]]} exceeds the build volume's {'xyz'[k]} "
+                   f"{volume[k]:.1f} mm (best orientation)")
+
+
+def fitting_profiles(size: tuple[float, float, float], upright: bool = True) -> str:
+    """Which shipped printer profiles a part of print-pose ``size`` fits, else the bed it needs, mm.
+
+        >>> fitting_profiles((215.0, 215.0, 8.0))
+        'it fits printer profile fdm'
+    """
+    fitting = [name for name, row in printer_table().items() if fits(size, tuple(row["build_volume_mm"]), upright)[0]]
+    if fitting:
+        return f"it fits printer profile {' or '.join(fitting)}"
+    need = " × ".join(f"{x:.0f}" for x in (sorted(size[:2], reverse=True) + [size[2]] if upright else sorted(size, reverse=True)))
+    shipped = ", ".join(f"{name} {' × '.join(f'{x:g}' for x in row['build_volume_mm'])}"
+                        for name, row in printer_table().items())
+    return (f"no shipped printer profile fits it ({shipped} mm): set printer.build_volume_mm to a printer with at least "
+            f"{need} mm")

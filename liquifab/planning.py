@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 from assembly import AssemblyConfig, AssemblyError, Placement, Plan
 from assembly.planner import FixatorVariant, PortRequirements, Ports
-from bricks import BrickSpec, Face
+from bricks import BrickSpec
 from liquifab.project import Project
 
 if TYPE_CHECKING:
@@ -198,10 +198,12 @@ def check_warnings(project: Project) -> list[str]:
 
 def fit_warnings(project: Project, habitat: Habitat | None = None) -> list[str]:
     """Panels that will not fit the printer's build volume, from the layouts alone (a panel prints flat: its two
-    in-plane extents on the bed, its thickness up); the fixator stage checks the real parts. ``habitat`` is the
-    plan :func:`check_project` returned (planned again if not given)."""
+    in-plane extents on the bed, its thickness up): how a panel split into pieces is cut
+    (:func:`fixators.layout.split_panel`), or, for one that cannot be split, the shipped printer profile it fits (or
+    the bed it needs); the fixator stage checks the real parts. ``habitat`` is the plan :func:`check_project`
+    returned (planned again if not given)."""
     from fixators import FixatorError, PrinterConfig
-    from fixators.checks import fits
+    from fixators.profiles import fits, fitting_profiles
 
     if habitat is None:
         try:
@@ -215,15 +217,21 @@ def fit_warnings(project: Project, habitat: Habitat | None = None) -> list[str]:
     for build, layout in _layouts(project, habitat):
         if isinstance(layout, FixatorError):
             continue  # reported as a problem by check_project
+        where = f"fixator variant {build.variant.name}: " if habitat.is_assembly else ""
         for face in layout.panel_faces:
-            sides = {}
-            for name, direction in (("u", face.u_axis), ("v", face.v_axis)):
-                plus = Face.from_normal(direction)
-                sides[name] = layout.side_extent(face, plus) + layout.side_extent(face, plus.opposite)
-            size = (sides["u"], sides["v"], layout.s)
+            u0, u1, v0, v1 = layout.panel_bounds(face)
+            split = layout.splits.get(face)
+            if split is not None:
+                cuts = ", ".join([f"u = {c:g}" for c in split.u_cuts] + [f"v = {c:g}" for c in split.v_cuts])
+                warnings.append(f"{where}panel {face.value} ({u1 - u0:.0f} × {v1 - v0:.0f} × {layout.s:g} mm, printed flat) "
+                                f"will not fit the printer in one piece: it is printed in {len(split.pieces)} pieces "
+                                f"(cut at {cuts} mm in its face frame), joined by {len(split.joints)} pocket screws into "
+                                f"heat-set inserts")
+                continue
+            size = (u1 - u0, v1 - v0, layout.s)
             ok, why = fits(size, printer.build_volume_mm, upright=True)
             if not ok:
-                where = f"fixator variant {build.variant.name}: " if habitat.is_assembly else ""
                 warnings.append(f"{where}panel {face.value} ({size[0]:.0f} × {size[1]:.0f} × {size[2]:g} mm, printed "
-                                f"flat) will not fit the printer: {why}; choose a printer profile with a larger bed")
+                                f"flat) will not fit the printer: {why}; no cut into pieces clears its rings and "
+                                f"joints; {fitting_profiles(size)}")
     return warnings

@@ -159,9 +159,44 @@ def test_screws_and_inserts_measured_on_the_model(built):
 
 
 def test_screw_length_rule():
-    from fixators.build import screw_length
+    from fixators.screws import screw_length
 
     assert screw_length(4.0, 6.7, 5.7, "M3") == (8, 4.0, 2.7)
     assert screw_length(14.0, 6.7, 5.7, "M3") == (18, 4.0, 2.7)
     with pytest.raises(FixatorError, match=r"^fixator\.fastener: no stock M3 screw length"):
         screw_length(4.0, 1.5, 5.7, "M3")
+
+
+def test_both_plugs_are_latched_and_the_inflation_ear_is_counterbored(built):
+    """Issue 12: a positive latch on the inflation plug too. Its cap is as thick as its recessed fitting, so its ear
+    (printed on the bed with the cap) is counterbored down to ``latch_ear_mm`` — measured on the B-rep: the screw's
+    clearance hole runs exactly that far, the counterbore (head + clearance) the rest of the cap — and the BOM's
+    latch screw goes through ear and tab with ≥ half the insert engaged and ≥ 1 mm to the hole floor."""
+    from fixators.geometry import latch_counterbore_radius, plug_dimensions
+
+    settings, fixator = built
+    lay = fixator.layout
+    fast = lay.fastener
+    plugs = [p for p in fixator.printed_parts if p.role.startswith("plug")]
+    assert sorted(p.role for p in plugs) == ["plug (inflation)", "plug (sealing)"]
+    for plug in plugs:
+        ring = lay.ring(plug.ring)
+        assert ring.latch_angle is not None, plug.name
+        face = ring.geo.face
+        t = math.radians(ring.latch_angle)
+        axis_point = np.asarray(ring.geo.center, float) + ring.r_screw * (
+            math.cos(t) * np.asarray(face.u_axis, float) + math.sin(t) * np.asarray(face.v_axis, float))
+        cylinders = _cylinders(plug.solid, axis_point, np.asarray(face.normal, float))
+        ear = [w for r, w in cylinders if r == pytest.approx(fast["clearance_hole_mm"] / 2)]
+        assert ear == [pytest.approx(ring.latch_ear_mm)]
+        counterbore = [w for r, w in cylinders if r == pytest.approx(latch_counterbore_radius(lay))]
+        if "inflation" in plug.role:
+            cap = plug_dimensions(lay, ring, True).cap_t
+            assert counterbore == [pytest.approx(cap - ring.latch_ear_mm)] and cap > ring.latch_ear_mm
+        else:
+            assert counterbore == [] and ring.latch_ear_mm == 4.0
+        row = next(r for r in _bom(fixator, "fastener") if "plug latch" in r.notes and ring.label in r.notes)
+        length = int(re.match(r"M3x(\d+) ", row.part).group(1))
+        clamped = ring.f + ring.recess + ring.latch_ear_mm
+        hole = fast["insert_length_mm"] + 1.0
+        assert length - clamped >= 0.5 * fast["insert_length_mm"] - 1e-9 and clamped + hole - length >= 1.0 - 1e-9
