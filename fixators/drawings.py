@@ -641,8 +641,21 @@ def _fixed_metadata():
         ezdxf.options.write_fixed_meta_data_for_testing = previous
 
 
+def _register_classes(doc) -> None:
+    """Register the CLASS entries in a fixed order before ``doc.write``: ezdxf adds those of the entity types in
+    use by iterating a set of type names, whose order differs between processes and threads (a Dask worker wrote
+    LAYOUT and ACDBPLACEHOLDER swapped); ``write`` then finds them all registered."""
+    from ezdxf.sections.classes import REQ_R2004, REQUIRED_CLASSES
+
+    for name in REQUIRED_CLASSES.get(doc.dxfversion, REQ_R2004):
+        doc.classes.add_class(name)
+    for name in sorted(doc.entitydb.dxf_types_in_use()):
+        doc.classes.add_class(name)
+
+
 def _dxf_bytes(doc) -> bytes:
     stream = io.StringIO()
+    _register_classes(doc)
     with _fixed_metadata():
         doc.write(stream)
     return stream.getvalue().encode("utf-8")

@@ -1,4 +1,4 @@
-"""Where the heavy work runs: every distinct brick solve and every sweep point is a task on Dask.
+"""Where the heavy work runs: every distinct brick solve, fixator variant and sweep point is a task on Dask.
 
     >>> settings = resolve_settings(project.compute, scheduler=None)           # doctest: +SKIP
     >>> outcomes = run_tasks([Task("k0", "brick A", solve_cached, (spec, solver, root, key))], settings)  # doctest: +SKIP
@@ -7,7 +7,9 @@
 
 * ``"local"`` (default): a ``distributed.LocalCluster`` of processes on this machine, one thread each, as many as
   cores (``[compute] workers``) and no more than there are tasks; a single task runs in this process (no cluster
-  start-up);
+  start-up). Workers are forked from this process where that is safe (:data:`START_METHOD`), run
+  :func:`dask_setup` as they start (BLAS on one thread, Ctrl-C left to this process), and get the longest tasks
+  first (:attr:`Task.priority`);
 * ``"serial"``: in this process, one task after the other;
 * ``"tcp://HOST:8786"``: a running Dask scheduler (``dask scheduler`` and ``dask worker`` processes that have
   this version of liquifab installed).
@@ -20,9 +22,14 @@ message (no Dask traceback); a worker that dies mid-task is replaced and its tas
 
 from __future__ import annotations
 
+import contextlib
+import importlib
 import logging
 import os
 import re
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -50,6 +57,22 @@ WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
 solve, pure Python between numpy calls, took 1.7× as long in a worker as in this process) and without the nanny's
 aggressive ``malloc_trim`` threshold (the solver allocates many short-lived arrays; measured +15 % time). For a
 remote cluster start the workers with ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``."""
+FORK = "fork"
+SPAWN = "spawn"
+START_METHOD = FORK if sys.platform.startswith("linux") else SPAWN
+"""How the local cluster starts its worker processes. ``fork`` copies this process, whose modules (numpy, scipy, the
+solver: :attr:`Task.imports`) are already loaded: 2 workers were up and warm in 0.4–0.5 s, against 6.2–7.6 s for
+``spawn`` (a fresh interpreter importing distributed, numpy, scipy and the solver in each worker, measured at load
+4.7 on 2 cores). ``spawn`` where fork is not safe: other platforms, and work whose libraries keep threads across a
+fork (OpenCascade's thread pool: the fixator stage passes ``start_method=SPAWN``)."""
+FORK_IMPORTS = ("liquifab.solving",)
+"""Imported in this process before a forked local cluster starts, whatever the tasks: the solver (numpy, scipy), which
+every solve and sweep-point task needs and which would otherwise be imported by each worker at its first task."""
+WORKER_BLAS_THREADS = 1
+"""BLAS / OpenMP threads in a local worker (set by :func:`dask_setup` with threadpoolctl): one worker process per
+core already fills the cores, and a worker whose BLAS started a thread per core on top oversubscribes them."""
+WORKER_PRELOAD = "liquifab.compute"
+"""Module every local worker runs :func:`dask_setup` of when it starts (``distributed.worker.preload``)."""
 _ADDRESS = re.compile(r"^(tcp|tls|ucx|inproc)://\S+$")
 
 
@@ -105,6 +128,11 @@ class Task:
     function: Callable[..., Any]
     args: tuple = ()
     local_kwargs: dict = field(default_factory=dict)
+    priority: float = 0.0
+    """Larger runs first (the expected cost: the longest tasks start first, so no core idles at the end)."""
+    imports: tuple[str, ...] = ()
+    """Modules the task needs, imported in this process before a forked local cluster starts (its workers begin
+    with them loaded)."""
 
 
 @dataclass(frozen=True)
@@ -137,16 +165,42 @@ def local_workers(settings: ComputeSettings, tasks: int) -> int:
 
 
 def run_tasks(tasks: Sequence[Task], settings: ComputeSettings, *, console=None, title: str = "tasks",
-              on_done: Callable[[int, Any], None] | None = None) -> list[Any]:
+              on_done: Callable[[int, Any], None] | None = None, start_method: str | None = None) -> list[Any]:
     """Run ``tasks`` on the engine of ``settings``; their results (or :class:`TaskFailure`) in the given order.
 
-    ``on_done(index, outcome)`` is called as each finishes (in order when serial). Ctrl-C cancels what is left."""
+    ``on_done(index, outcome)`` is called as each finishes (in order when serial). Ctrl-C cancels what is left.
+    ``start_method`` (``FORK`` / ``SPAWN``, default :data:`START_METHOD`) is how a local cluster starts its workers.
+
+        >>> run_tasks([Task("k0", "one", str, (1,)), Task("k1", "two", str, (2,))], ComputeSettings())  # doctest: +SKIP
+        ['1', '2']
+    """
     if not tasks:
         return []
     engine = engine_for(settings, len(tasks))
     if engine == "serial":
         return _run_serial(tasks, console, title, on_done)
-    return _run_distributed(tasks, settings, engine, console, title, on_done)
+    return _run_distributed(tasks, settings, engine, console, title, on_done, start_method or START_METHOD)
+
+
+_BLAS_LIMITS: list = []
+"""The threadpoolctl limiter of this worker process (kept alive: the limit holds while it exists)."""
+
+
+def dask_setup(worker=None) -> None:
+    """Run by every local worker as it starts (:data:`WORKER_PRELOAD`): Ctrl-C is the client's to handle (a worker
+    would print a KeyboardInterrupt traceback; the client cancels the tasks and stops the cluster), and BLAS runs
+    :data:`WORKER_BLAS_THREADS` thread(s).
+
+        >>> dask_setup()        # doctest: +SKIP
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # forked with it blocked (see _quiet_start)
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # an optional speed-up: without it the workers keep their libraries' defaults
+        return
+    _BLAS_LIMITS.append(threadpool_limits(limits=WORKER_BLAS_THREADS))
 
 
 def _progress(console, title: str, total: int):
@@ -187,13 +241,16 @@ def _run_serial(tasks: Sequence[Task], console, title: str, on_done) -> list[Any
     return outcomes
 
 
-def _connect(settings: ComputeSettings, engine: str, tasks: int):
+def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], start_method: str):
     """A ``(client, cluster or None)`` for the engine; ComputeError when it cannot be reached or started."""
     from distributed import Client
 
     try:
         if engine == "local":
-            cluster = _local_cluster(local_workers(settings, tasks))
+            if start_method == FORK:  # the workers start with what the tasks need already imported
+                for name in sorted({m for task in tasks for m in (*FORK_IMPORTS, task.function.__module__, *task.imports)}):
+                    importlib.import_module(name)
+            cluster = _local_cluster(local_workers(settings, len(tasks)), start_method)
             try:
                 return Client(cluster, set_as_default=False), cluster
             except BaseException:
@@ -206,15 +263,44 @@ def _connect(settings: ComputeSettings, engine: str, tasks: int):
                            f"--scheduler serial)") from None
 
 
-def _local_cluster(workers: int):
+@contextlib.contextmanager
+def _quiet_start(start_method: str):
+    """Worker processes started inside never see a Ctrl-C meant for this one (a worker interrupted while it starts
+    prints a KeyboardInterrupt traceback). Forked: SIGINT is blocked in this thread while the cluster's threads and
+    processes are made (they inherit the mask; :func:`dask_setup` then ignores it in the worker), so a Ctrl-C in
+    the meantime waits and is raised here as soon as the start is over. Spawned (a new interpreter resets the mask):
+    SIGINT is ignored during the start, which the new interpreters inherit; a Ctrl-C in those seconds is lost."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if start_method == SPAWN else None
+    try:
+        yield
+    finally:
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a Ctrl-C that came meanwhile is raised now
+
+
+def _local_cluster(workers: int, start_method: str = START_METHOD):
     """A LocalCluster of ``workers`` processes, one thread each; its HTTP endpoint on a free port (``:0``: two runs
     at once do not fight over 8787)."""
     import dask
     from distributed import LocalCluster
 
-    with dask.config.set(WORKER_CONFIG):  # the nannies hand this configuration to the worker processes
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                            silence_logs=logging.CRITICAL)
+    config = {**WORKER_CONFIG, "distributed.worker.multiprocessing-method": start_method,
+              "distributed.worker.preload": [WORKER_PRELOAD]}
+    cluster = None
+    try:
+        with dask.config.set(config), _quiet_start(start_method):  # the nannies hand the configuration to the workers
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                                   silence_logs=logging.CRITICAL)
+    except BaseException:  # a Ctrl-C held back during the start is raised as _quiet_start ends: stop what started
+        if cluster is not None:
+            cluster.close()
+        raise
+    return cluster
 
 
 def _running(client, futures: dict) -> int:
@@ -240,12 +326,14 @@ def _outcome(future, task: Task) -> Any:
 
 
 def _run_distributed(tasks: Sequence[Task], settings: ComputeSettings, engine: str, console, title: str,
-                     on_done) -> list[Any]:
-    client, cluster = _connect(settings, engine, len(tasks))
+                     on_done, start_method: str) -> list[Any]:
+    client, cluster = _connect(settings, engine, tasks, start_method)
     futures: dict = {}
     try:
-        for k, task in enumerate(tasks):
-            future = client.submit(call_task, task.function, task.args, key=task.key, pure=False, retries=0)
+        for k in sorted(range(len(tasks)), key=lambda k: (-tasks[k].priority, k)):  # the longest first
+            task = tasks[k]
+            future = client.submit(call_task, task.function, task.args, key=task.key, pure=False, retries=0,
+                                   priority=task.priority)
             futures.setdefault(future, []).append(k)
         outcomes: list[Any] = [None] * len(tasks)
         pending = set(futures)

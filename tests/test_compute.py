@@ -63,6 +63,12 @@ r_out = 25.0
 edge_length_mm = 8.0
 tolerance = 0.01
 """
+HARDWARE = HABITAT + """
+[fixator]
+tessellation_mm = 1.0
+"""
+"""The habitat with its fixators (three variants), meshed at the coarsest tessellation the ``[fixator]`` table allows:
+what the comparison needs is every part built, written, placed and checked, not fine meshes."""
 
 
 def _free_port() -> int:
@@ -284,6 +290,39 @@ def test_cluster_gives_the_local_files_and_survives_a_killed_worker(cluster, tmp
     assert failure == TaskFailure("a range", "LiquifabError", "--volume: expected START:STOP:N, got '1:2'")
 
 
+HARDWARE_TEST_ENV = "LIQUIFAB_TEST_CLUSTER_HARDWARE"
+"""Set to 1 to run the hardware comparison below. It is not in the default run yet: two builds of three fixator
+variants take 5–16 min on 2 cores (the suite's budget has 4 min left), and it fails today on the fixator package's
+own output, not on the compute layer: ``fixators.write_outputs`` wrote different exploded-view / demolding PNGs
+after the solve and plan stages ran in the same process (not reproduced with a stand-in fixator; cause not found).
+The DXF drawings' CLASS order, which differed in a worker thread, is fixed (``fixators.drawings._register_classes``)."""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(os.environ.get(HARDWARE_TEST_ENV) != "1", reason=f"opt-in ({HARDWARE_TEST_ENV}=1): minutes of "
+                    "CPU, and fixators.write_outputs is not yet the same from a worker thread (see HARDWARE_TEST_ENV)")
+def test_cluster_builds_the_fixator_variants_as_the_serial_run_does(cluster, tmp_path, monkeypatch):
+    """The 3-type habitat with its hardware: three solves, then three fixator variants as tasks (built and written on
+    the workers, their files and the pickled fixators sent back), byte for byte the serial run's files — fixators,
+    drawings, placements and collision checks, habitat BOM and 3dm."""
+    from liquifab.cli import run_build
+
+    project = tmp_path / "habitat.toml"
+    project.write_text(HARDWARE)
+    stages = ["solve", "plan", "fixator"]
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache-serial"))
+    assert run_build(project, tmp_path / "serial", stages, False, "serial") == 0
+    monkeypatch.setenv("LIQUIFAB_CACHE", str(tmp_path / "cache-cluster"))
+    assert run_build(project, tmp_path / "cluster", stages, False, cluster.address) == 0
+    _assert_same_folders(tmp_path / "serial", tmp_path / "cluster")
+    variants = sorted(p.name for p in (tmp_path / "cluster" / "fixators").iterdir() if p.is_dir())
+    assert len(variants) == 3 and all((tmp_path / "cluster" / "fixators" / v / "fixator.step").is_file() for v in variants)
+    assert len(list((tmp_path / "cluster" / "steps").rglob("placement.json"))) == 3
+    fixator = next(s for s in json.loads((tmp_path / "cluster" / "summary.json").read_text())["stages"]
+                   if s["name"] == "fixator")
+    assert fixator["ok"], fixator["message"]
+
+
 def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_path, monkeypatch, capsys):
     from liquifab.cli import run_build
 
@@ -294,17 +333,24 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
     out.mkdir()
     (out / "old.txt").write_text("kept")
     command = [sys.executable, "-m", "liquifab", "solve", str(project), "-o", str(out)]
-    # Ctrl-C while the local cluster solves: exit 130, the folder exactly as it was, no staging folder left
-    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    for line in process.stdout:
-        if "to compute (local)" in line:
-            break
-    time.sleep(3.0)  # the cluster is up and solving
-    process.send_signal(signal.SIGINT)
-    output = process.communicate(timeout=60)[0]
-    assert process.returncode == 130, output
-    assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
-    assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
+    # Ctrl-C as a terminal sends it (to the whole process group: the workers too), once while the local cluster
+    # starts and once while it solves: exit 130, one line, no traceback from a worker, the folder exactly as it was
+    for wait in (0.3, 1.5):
+        process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                   start_new_session=True)
+        lines = []
+        for line in process.stdout:
+            lines.append(line)
+            if "to compute (local)" in line:
+                break
+        time.sleep(wait)
+        os.killpg(process.pid, signal.SIGINT)
+        output = "".join(lines) + process.communicate(timeout=60)[0]
+        assert process.returncode == 130, output
+        assert "Traceback" not in output and "KeyboardInterrupt" not in output, output
+        assert output.rstrip().splitlines()[-1] == "interrupted; nothing written", output
+        assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+        assert not [p for p in tmp_path.iterdir() if ".partial" in p.name]
     # a full run on the local cluster, then the same again from the cache (in this process: the tree's code
     # fingerprint, part of the key, cannot change between the two runs while other work edits the solver). A fresh
     # cache: solves that finished before the Ctrl-C are (rightly) cached, how many depends on the machine's speed
@@ -320,3 +366,23 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
     assert "3 from the cache" in capsys.readouterr().out
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # byte-identical, seconds too
     assert elapsed < SECOND_BUILD_S, elapsed
+
+
+def test_a_fixator_that_cannot_be_built_fails_the_stage_with_its_error(tmp_path, monkeypatch):
+    """The fixator task's FixatorError comes back as the stage's failure message (exit 1), not a traceback."""
+    import fixators.build
+    from fixators import FixatorError
+    from liquifab.cli import run_build
+
+    def refuses(*args, **kwargs):
+        raise FixatorError("ring_px0: the wall around the insert is 0.4 mm (at least 1.2 mm)")
+
+    monkeypatch.setattr(fixators.build, "build_fixator", refuses)
+    project = tmp_path / "brick.toml"
+    project.write_text('[brick]\nsize = 80.0\nvolume = 60000.0\n[[brick.rings]]\nface = "all"\nr_in = 20.0\n'
+                       'r_out = 25.0\n[solver]\nedge_length_mm = 8.0\ntolerance = 0.01\n')
+    assert run_build(project, tmp_path / "out", ["solve", "plan", "fixator"], False, "serial") == 1
+    stage = next(s for s in json.loads((tmp_path / "out" / "summary.json").read_text())["stages"] if s["name"] == "fixator")
+    assert stage["ok"] is False
+    assert stage["message"] == "fixator cannot be built: ring_px0: the wall around the insert is 0.4 mm (at least 1.2 mm)"
+    assert (tmp_path / "out" / "solution.json").is_file()  # the solve stays written

@@ -488,3 +488,41 @@ def test_demolding_picture_numbers_the_parts_in_the_order_the_instructions_give(
     text = assembly_instructions(fixator)
     positions = [text.index(f"`{name}` (along") for name in rings]
     assert positions == sorted(positions)
+
+
+
+HASH_SEEDS = (0, 4, 7)
+"""String-hash seeds of the processes that write the same sheets: ezdxf orders the DXF CLASS section by iterating a
+set of type names; before the classes were registered in a fixed order, seeds 4 and 7 (of 0-7, ezdxf 1.4) put
+LAYOUT and ACDBPLACEHOLDER the other way round from seed 0 (a Dask worker is another process, with its own seed)."""
+
+_WRITE_SHEETS = """
+import hashlib, pickle, sys
+from fixators import drawings
+sheets = pickle.loads(sys.stdin.buffer.read())
+docs = [drawings.sheet_document(s, i + 1, len(sheets)) for i, s in enumerate(sheets)]
+print(hashlib.sha256(b"".join(drawings._dxf_bytes(d) for d in docs)).hexdigest())
+"""
+
+
+def test_drawing_bytes_do_not_depend_on_the_process(drawn):
+    """The same sheets written as DXF by processes with different string-hash seeds are the same bytes."""
+    import hashlib
+    import os
+    import pickle
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from fixators.drawings import _dxf_bytes, fixator_sheets, sheet_document
+
+    _, fixator, _ = drawn
+    sheets = fixator_sheets(fixator, fixator.variant)
+    here = hashlib.sha256(b"".join(_dxf_bytes(sheet_document(s, i + 1, len(sheets))) for i, s in enumerate(sheets)))
+    root = str(Path(__file__).resolve().parent.parent)
+    runs = [subprocess.Popen([sys.executable, "-c", _WRITE_SHEETS], cwd=root, stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, env={**os.environ, "PYTHONHASHSEED": str(seed)})
+            for seed in HASH_SEEDS]
+    payload = pickle.dumps(sheets)
+    digests = [run.communicate(payload, timeout=300)[0].decode().strip() for run in runs]
+    assert digests == [here.hexdigest()] * len(HASH_SEEDS)

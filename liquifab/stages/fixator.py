@@ -11,34 +11,199 @@ the brick's frame. An assembly writes
   ``world_transform`` (4×4, mm: part file → habitat frame), the direction it leaves in, and the step's collision
   and removal checks against the bricks cured before it;
 * ``fixators/habitat-bom.csv`` and ``.md`` — what to print for the whole habitat.
+
+Every variant is a task on the compute engine (:mod:`liquifab.compute`, like the solves): :func:`build_variant`
+builds it and writes its files on a worker (or in this process) and sends back a :class:`VariantOutcome` — the
+files' bytes and the fixator pickled by :func:`dumps_fixator` — so the folder is the same whatever the scheduler;
+the collision checks, placements and habitat files are made here from the returned fixators, in plan order.
 """
 
 from __future__ import annotations
 
+import copyreg
 import csv
 import io
 import json
+import pickle
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from liquifab.stages import STAGE_HELP, Context, Stage, StageError, StageReport
 
+FIXATOR_IMPORTS = ("fixators.build", "fixators.export")
+"""What a fixator task imports (build123d, OpenCascade, the drawings' ezdxf)."""
 
-def _build(context: Context, build, solution):
+
+@dataclass(frozen=True)
+class VariantOutcome:
+    """What a fixator task sends back (picklable, whatever machine built it): the files ``write_outputs`` wrote,
+    as ``(path relative to the variant's folder, bytes)`` in the order written, and the :class:`fixators.Fixator`
+    itself pickled by :func:`dumps_fixator` (its build123d solids as OpenCascade's binary B-rep)."""
+
+    variant: str
+    files: tuple[tuple[str, bytes], ...]
+    fixator: bytes
+
+
+def build_variant(spec, solution, printer, config, held_faces, against_cured, variant: str) -> VariantOutcome:
+    """Build one fixator variant and write its files: the task of one variant, on a worker or in this process.
+
+        >>> outcome = build_variant(spec, solution, PrinterConfig(), FixatorConfig(), [Face.PX], [], "v0")  # doctest: +SKIP
+        >>> [name for name, _ in outcome.files][:2]                                                       # doctest: +SKIP
+        ['fixator.step', 'ring_px0.stl']
+
+    A :class:`fixators.FixatorError` propagates (the compute engine turns it into a ``TaskFailure``)."""
     import fixators
-    from fixators import FixatorError, PrinterConfig
 
-    printer = context.project.printer or PrinterConfig()
-    variant = build.variant
-    try:
-        return fixators.build_fixator(build.spec, solution, printer, build.config, held_faces=variant.held_faces,
-                                      against_cured=variant.against_cured, variant=variant.name)
-    except FixatorError as error:  # the solve stays written; this stage is marked FAILED
-        raise _Failed(f"{build.label}{error}") from error
+    fixator = fixators.build_fixator(spec, solution, printer, config, held_faces=held_faces,
+                                     against_cured=against_cured, variant=variant)
+    with tempfile.TemporaryDirectory(prefix="liquifab-fixator-") as tmp:
+        folder = Path(tmp) / variant
+        written = fixators.write_outputs(folder, fixator)
+        files = tuple((path.relative_to(folder).as_posix(), path.read_bytes()) for path in written)
+    return VariantOutcome(variant, files, dumps_fixator(fixator))
+
+
+def _shape_from(data: bytes):
+    """A TopoDS_Shape from OpenCascade's binary B-rep (:func:`dumps_fixator`)."""
+    from build123d.topology import downcast
+    from OCP.BinTools import BinTools
+    from OCP.TopoDS import TopoDS_Shape
+
+    shape = TopoDS_Shape()
+    BinTools.Read_s(shape, io.BytesIO(data))
+    return downcast(shape)
+
+
+def _location_from(values: tuple[float, ...]):
+    """A TopLoc_Location from the 12 entries of its gp_Trsf (exact doubles)."""
+    from OCP.gp import gp_Trsf
+    from OCP.TopLoc import TopLoc_Location
+
+    transform = gp_Trsf()
+    transform.SetValues(*values)
+    return TopLoc_Location(transform)
+
+
+def _colour_from(rgba: tuple[float, float, float, float]):
+    from OCP.Quantity import Quantity_ColorRGBA
+
+    return Quantity_ColorRGBA(*rgba)
+
+
+def _dropped() -> None:
+    """What a build123d shape's ``_history`` (the provenance of the boolean operations that made it, an OpenCascade
+    ``BRepTools_History``) becomes in a pickled Fixator: nothing reads it once the part is built."""
+    return None
+
+
+def _reducers() -> dict:
+    """``copyreg``-style reducers for the OpenCascade objects inside a Fixator (they have no pickle support)."""
+    from OCP.BinTools import BinTools
+    from OCP.BRepTools import BRepTools_History
+    from OCP.Quantity import Quantity_ColorRGBA
+    from OCP.TopLoc import TopLoc_Location
+    from OCP.TopoDS import (
+        TopoDS_Compound,
+        TopoDS_CompSolid,
+        TopoDS_Edge,
+        TopoDS_Face,
+        TopoDS_Shape,
+        TopoDS_Shell,
+        TopoDS_Solid,
+        TopoDS_Vertex,
+        TopoDS_Wire,
+    )
+
+    def shape(value):
+        buffer = io.BytesIO()
+        BinTools.Write_s(value, buffer)
+        return _shape_from, (buffer.getvalue(),)
+
+    def location(value):
+        transform = value.Transformation()
+        return _location_from, (tuple(transform.Value(r, c) for r in (1, 2, 3) for c in (1, 2, 3, 4)),)
+
+    def colour(value):
+        rgb = value.GetRGB()
+        return _colour_from, ((rgb.Red(), rgb.Green(), rgb.Blue(), value.Alpha()),)
+
+    table = {kind: shape for kind in (TopoDS_Shape, TopoDS_Compound, TopoDS_CompSolid, TopoDS_Solid, TopoDS_Shell,
+                                      TopoDS_Face, TopoDS_Wire, TopoDS_Edge, TopoDS_Vertex)}
+    return {**table, TopLoc_Location: location, Quantity_ColorRGBA: colour,
+            BRepTools_History: lambda value: (_dropped, ())}
+
+
+def dumps_fixator(fixator) -> bytes:
+    """``fixator`` pickled, its OpenCascade objects included (binary B-rep, transforms and colours as doubles);
+    :func:`pickle.loads` gives it back wherever liquifab is installed. Meshes, checks and BOM come back exactly; the
+    solids are the same geometry but not the same B-rep bytes (a STEP written again from them was 0.2 % longer:
+    each shape is serialized on its own, and the boolean history is dropped), so the stage always writes the files
+    the task wrote and every engine hands the later stages the round-tripped fixator.
+
+        >>> pickle.loads(dumps_fixator(fixator)).checks == fixator.checks       # doctest: +SKIP
+        True
+    """
+    buffer = io.BytesIO()
+    pickler = pickle.Pickler(buffer, protocol=pickle.HIGHEST_PROTOCOL)
+    pickler.dispatch_table = {**copyreg.dispatch_table, **_reducers()}
+    pickler.dump(fixator)
+    return buffer.getvalue()
 
 
 class _Failed(Exception):
     """A fixator that cannot be built for a solved body: the stage reports FAILED (the solutions stay written)."""
+
+
+def _variant_task(context: Context, build, solution):
+    """The compute task of one variant (its key from the inputs' content: equal work on a shared cluster is one)."""
+    import hashlib
+
+    from fixators import PrinterConfig
+    from liquifab.compute import Task
+
+    printer = context.project.printer or PrinterConfig()
+    variant = build.variant
+    args = (build.spec, solution, printer, build.config, tuple(variant.held_faces), tuple(variant.against_cured),
+            variant.name)
+    digest = hashlib.sha256(pickle.dumps((build.spec.model_dump(mode="json"), printer.model_dump(mode="json"),
+                                          build.config.model_dump(mode="json"), [str(f) for f in args[4]],
+                                          [str(f) for f in args[5]], variant.name, solution.area,
+                                          np.asarray(solution.vertices).tobytes()))).hexdigest()[:32]
+    held_rings = sum(1 for ring in build.spec.rings if ring.face in variant.held_faces)
+    return Task(key=f"liquifab-fixator-{variant.name}-{digest}", label=build.label or f"fixator {variant.name}",
+                function=build_variant, args=args, priority=float(held_rings), imports=FIXATOR_IMPORTS)
+
+
+def _build_all(context: Context, builds, solutions: list) -> list:
+    """Every variant built as a task on the compute engine; ``[(fixator, files)]`` in plan order. The first variant
+    (in plan order) that cannot be built raises :class:`_Failed` after the variants before it were kept."""
+    from liquifab.compute import SPAWN, TaskFailure, resolve_settings, run_tasks
+
+    compute = context.compute or resolve_settings(context.project.compute)
+    tasks = [_variant_task(context, build, solution) for build, solution in zip(builds, solutions, strict=True)]
+    # spawned workers: OpenCascade's thread pool (parallel meshing) does not survive a fork of this process
+    outcomes = run_tasks(tasks, compute, console=context.console, title="fixator", start_method=SPAWN)
+    built = []
+    for build, outcome in zip(builds, outcomes, strict=True):
+        if isinstance(outcome, TaskFailure):  # the solve stays written; this stage is marked FAILED
+            return built + [_Failed(f"{build.label}{outcome.message}")]
+        built.append((pickle.loads(outcome.fixator), outcome.files))
+    return built
+
+
+def _write_files(folder: Path, files: tuple[tuple[str, bytes], ...], root: Path) -> list[str]:
+    """A task's files written under ``folder``; their paths relative to ``root`` (the output folder)."""
+    names = []
+    for name, data in files:
+        path = folder / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+        names.append(str(path.relative_to(root)))
+    return names
 
 
 def _summarise(fixator, key: str, summary: dict, problems: list[str]) -> None:
@@ -76,7 +241,6 @@ def run(context: Context) -> StageReport:
 
 
 def _run(context: Context, files: list[str]) -> StageReport:
-    import fixators
     from liquifab.planning import variant_builds
 
     habitat = context.habitat
@@ -89,21 +253,26 @@ def _run(context: Context, files: list[str]) -> StageReport:
         liquid = context.solutions.get(brick.name)
         if liquid is None:
             raise StageError(f"fixator: no solved liquid body for brick {brick.name!r} (run the solve stage first)")
-        fixator = _build(context, build, liquid)
+        (built,) = _build_all(context, builds, [liquid])
+        if isinstance(built, _Failed):
+            raise built
+        fixator, written = built
         context.fixators[build.variant.name] = fixator
-        files += [str(p.relative_to(context.out_dir)) for p in fixators.write_outputs(context.out_dir, fixator)]
+        files += _write_files(context.out_dir, written, context.out_dir)
         _summarise(fixator, "", summary, problems)
         return _report(files, summary, problems)
 
     canonical_specs = {}
     for build in builds:
         canonical_specs.setdefault(build.variant.canonical_key, build.spec)
-    for build in builds:
+    solutions = [_canonical_solution(context, build.spec) for build in builds]
+    for build, built in zip(builds, _build_all(context, builds, solutions)):  # stops at a failed variant
+        if isinstance(built, _Failed):
+            raise built
+        fixator, written = built
         variant = build.variant
-        fixator = _build(context, build, _canonical_solution(context, build.spec))
         context.fixators[variant.name] = fixator
-        files += [str(p.relative_to(context.out_dir))
-                  for p in fixators.write_outputs(context.out_dir / "fixators" / variant.name, fixator)]
+        files += _write_files(context.out_dir / "fixators" / variant.name, written, context.out_dir)
         _summarise(fixator, f"{variant.name} ", summary, problems)
     report = _collisions(context, canonical_specs)
     files += _write_placements(context, report)
