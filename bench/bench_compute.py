@@ -11,6 +11,8 @@ whole ``liquifab`` process (imports, cluster start-up and file writing included)
 with the wall times, the ratios serial / local and serial / cache, and the best ratio the tasks allow on this
 machine's cores (the sum of the serial run's per-task seconds over the longest-first schedule's makespan: three
 equal solves on two cores cannot beat 1.5×). The issue's targets on 2 cores: local ≥ 1.7× serial, cache ≥ 20×.
+The machine's own ceiling is printed below the table: one serial solve alone against as many copies as cores
+started at once (:func:`machine_ratio`; no Dask involved).
 (c) ``liquifab solve`` of the examples a second time (from the cache), in seconds (target < 2 s). Solver settings:
 ``BENCH_EDGE_MM`` (two levels, 8 and 4 mm edges). The load average is printed with every measurement: other work
 on the machine takes cores from the cluster.
@@ -66,6 +68,24 @@ def _liquifab(args: list[str], scheduler: str, cache: str) -> float:
     return elapsed
 
 
+def machine_ratio(tmp: Path, copies: int) -> tuple[float, float, float]:
+    """What the machine itself gives independent processes, without Dask: (one serial ``liquifab solve`` of the
+    brick alone, s; ``copies`` of it started at once, s until the last ends; throughput ratio ``copies × alone /
+    together``). The local cluster cannot beat this ratio; on a machine whose cores share caches, memory bandwidth or
+    a host's time slices it is below ``copies``."""
+    args = ["solve", str(tmp / "brick.toml"), "--scheduler", "serial"]
+    env = {**os.environ, "LIQUIFAB_CACHE": "off", "PYTHONPATH": str(ROOT)}
+    alone = _liquifab([*args[:2], "-o", str(tmp / "alone")], "serial", "off")
+    start = time.perf_counter()
+    runs = [subprocess.Popen([sys.executable, "-m", "liquifab", *args, "-o", str(tmp / f"copy-{k}")], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for k in range(copies)]
+    codes = [run.wait() for run in runs]
+    together = time.perf_counter() - start
+    if any(codes):
+        raise RuntimeError(f"liquifab solve (copies at once) exited with {codes}")
+    return alone, together, copies * alone / together
+
+
 def best_ratio(seconds: list[float], workers: int) -> float:
     """Serial time over the makespan of the longest-first schedule on ``workers`` (what perfect overlap gives).
 
@@ -116,6 +136,11 @@ def main(console: Console) -> None:
                                              "--no-marks"], tmp, sweep=True)
         _row(table, "3-type habitat (solve)", ["solve", str(tmp / "habitat.toml")], tmp, sweep=False)
         console.print(table)
+        cores = os.cpu_count() or 1
+        alone, together, ratio = machine_ratio(tmp, cores)
+        console.print(f"the machine without Dask: one serial solve of the brick {alone:.1f} s alone, {cores} copies at "
+                      f"once {together:.1f} s: {ratio:.2f}× the throughput (the ceiling for serial/local above; "
+                      f"load {os.getloadavg()[0]:.1f})")
         examples = Table(title="liquifab solve of the examples: first run (local cluster) and second run (cache)",
                          title_justify="left")
         for column in ("example", "first s", "second s", f"target < {TARGET_SECOND_BUILD_S:g} s"):

@@ -60,9 +60,31 @@ def _inserts(fixator) -> list[str]:
         pieces = [p for p in fixator.printed_parts if p.role.startswith("panel") and p.face == face]
         names = ", ".join(f"`{p.name}` ({p.part_number})" for p in pieces)
         whole = "" if len(pieces) == 1 else f" (one panel printed in {len(pieces)} pieces)"
+        split = lay.splits.get(face)
+        cuts = f", {len(split.joints)} in the butt faces of the cuts" if split is not None else ""
         lines.append(f"   - {names}{whole}: {rings} in the outer face for the ring tabs, {joints} in the end "
-                     f"faces for the panel joints.")
+                     f"faces for the panel joints{cuts}.")
     return lines
+
+
+def _split_steps(fixator, screws: dict) -> list[str]:
+    """One step per panel printed in pieces: the pocket screws across its cuts, before the box is joined."""
+    from fixators.build import panel_name
+
+    lay = fixator.layout
+    steps = []
+    for face, split in lay.splits.items():
+        use = screws["split joint"]
+        pairs: dict[tuple[int, int], int] = {}
+        for joint in split.joints:
+            pairs[joint.pieces] = pairs.get(joint.pieces, 0) + 1
+        listing = "; ".join(f"`{panel_name(face, pocket)}` into `{panel_name(face, insert)}` ({n})"
+                            for (insert, pocket), n in sorted(pairs.items()))
+        steps.append(f"Join the {len(split.pieces)} pieces of the {face.value} panel (`panel_{_tag(face)}`) flat on "
+                     f"the table, outer faces up and butt faces together: {lay.config.fastener}×{use['length_mm']} "
+                     f"screws from the head pockets through the end walls into the inserts of the next piece: "
+                     f"{listing}.")
+    return steps
 
 
 def _tag(face: Face) -> str:
@@ -78,7 +100,7 @@ def _frame_steps(fixator, screws: dict) -> list[str]:
     lay = fixator.layout
     size = lay.config.fastener
     torque = INSERT_TORQUE_NM.get(size, 0.5)
-    steps = []
+    steps = _split_steps(fixator, screws)
     if lay.joints:
         use = screws["joint"]
         pairs: dict[tuple[Face, Face], int] = {}

@@ -95,6 +95,9 @@ def test_200_mm_brick_panels_split_into_pieces_that_fit_with_walls_kept():
 
     text = assembly_instructions(fixator)  # the parts table and the insert steps list every piece
     assert all(f"| {p.part_number} | `{p.name}` |" in text for p in panels)
+    for face, split in lay.splits.items():  # a joining step per split panel, its screws as counted in the model
+        step = next(line for line in text.splitlines() if f"pieces of the {face.value} panel" in line)
+        assert "M3×8 screws" in step and sum(int(n) for n in re.findall(r"\((\d+)\)", step)) == len(split.joints)
     fast = lay.fastener
     joints = sum(len(s.joints) for s in lay.splits.values())
     split_row = next(r for r in fixator.bom if "split panels" in r.notes)
