@@ -99,7 +99,10 @@ def reduce_mesh(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[n
 
 
 def _mesh(part) -> tuple[np.ndarray, np.ndarray]:
-    V, F = np.asarray(part.mesh.vertices, float), np.asarray(part.mesh.faces, np.int64)
+    # the vertices as the STL holds them (float32): last-bit differences of a float64 model (a solve on another
+    # worker, another BLAS) must not move a vertex across a cluster cell and change the picture
+    V = np.asarray(part.mesh.vertices, np.float32).astype(float)
+    F = np.asarray(part.mesh.faces, np.int64)
     return reduce_mesh(V, F, CLUSTER_FRACTION * float(np.ptp(V, axis=0).max()))
 
 

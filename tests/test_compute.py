@@ -77,9 +77,13 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
+WALL_CLOCK_KEYS = ("seconds", "plan time (s)")
+"""Keys (JSON) and table rows (Markdown) that hold wall-clock times: the only values two runs may differ in."""
+
+
 def _without_seconds(value):
     if isinstance(value, dict):
-        return {k: _without_seconds(v) for k, v in value.items() if k != "seconds"}
+        return {k: _without_seconds(v) for k, v in value.items() if k not in WALL_CLOCK_KEYS}
     if isinstance(value, list):
         return [_without_seconds(v) for v in value]
     return value
@@ -94,6 +98,9 @@ def _content(path: Path) -> bytes:
         rows = list(csv.reader(io.StringIO(data.decode())))
         drop = rows[0].index("seconds") if "seconds" in rows[0] else None
         return "\n".join(",".join(c for i, c in enumerate(r) if i != drop) for r in rows).encode()
+    if path.suffix == ".md":
+        return b"\n".join(line for line in data.split(b"\n")
+                          if not any(line.startswith(f"| {key} |".encode()) for key in WALL_CLOCK_KEYS))
     return data
 
 
@@ -293,14 +300,16 @@ def test_cluster_gives_the_local_files_and_survives_a_killed_worker(cluster, tmp
 HARDWARE_TEST_ENV = "LIQUIFAB_TEST_CLUSTER_HARDWARE"
 """Set to 1 to run the hardware comparison below. It is not in the default run yet: two builds of three fixator
 variants take 5–16 min on 2 cores (the suite's budget has 4 min left), and it fails today on the fixator package's
-own output, not on the compute layer: ``fixators.write_outputs`` wrote different exploded-view / demolding PNGs
-after the solve and plan stages ran in the same process (not reproduced with a stand-in fixator; cause not found).
-The DXF drawings' CLASS order, which differed in a worker thread, is fixed (``fixators.drawings._register_classes``)."""
+own output, not on the compute layer — both fixed since: the DXF drawings' CLASS order depended on the process's
+string-hash seed (``fixators.drawings._register_classes``), and the pictures clustered float64 vertices whose last
+bits differ between a solve in a worker and in the command (``fixators.pictures._mesh`` rounds to float32, as the STL
+holds them). Measured after the fixes: 318 s, every file the same except wall-clock times. It stays opt-in: two builds
+of three fixator variants are five minutes of the suite's 30."""
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(os.environ.get(HARDWARE_TEST_ENV) != "1", reason=f"opt-in ({HARDWARE_TEST_ENV}=1): minutes of "
-                    "CPU, and fixators.write_outputs is not yet the same from a worker thread (see HARDWARE_TEST_ENV)")
+@pytest.mark.skipif(os.environ.get(HARDWARE_TEST_ENV) != "1", reason=f"opt-in ({HARDWARE_TEST_ENV}=1): five minutes of "
+                    "CPU (see HARDWARE_TEST_ENV)")
 def test_cluster_builds_the_fixator_variants_as_the_serial_run_does(cluster, tmp_path, monkeypatch):
     """The 3-type habitat with its hardware: three solves, then three fixator variants as tasks (built and written on
     the workers, their files and the pickled fixators sent back), byte for byte the serial run's files — fixators,

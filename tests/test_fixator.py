@@ -180,7 +180,9 @@ def test_step_reimports_with_names(outputs, reference):
     for part in reference[2].parts:
         assert part.name in labels
         assert all(s.is_valid for s in labels[part.name].solids())
-    assert labels["liquid_body"].solids()
+    liquid = labels["liquid_body"].solids()  # issue 12 item 7: a valid solid holding the solution's volume
+    assert liquid and all(s.is_valid for s in liquid)
+    assert sum(s.volume for s in liquid) == pytest.approx(reference[1].volume, rel=0.01)
 
 
 def test_stl_and_3mf_reimport_watertight(outputs):
