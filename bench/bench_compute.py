@@ -73,16 +73,16 @@ def machine_ratio(tmp: Path, copies: int) -> tuple[float, float, float]:
     brick alone, s; ``copies`` of it started at once, s until the last ends; throughput ratio ``copies × alone /
     together``). The local cluster cannot beat this ratio; on a machine whose cores share caches, memory bandwidth or
     a host's time slices it is below ``copies``."""
-    args = ["solve", str(tmp / "brick.toml"), "--scheduler", "serial"]
-    env = {**os.environ, "LIQUIFAB_CACHE": "off", "PYTHONPATH": str(ROOT)}
-    alone = _liquifab([*args[:2], "-o", str(tmp / "alone")], "serial", "off")
+    from concurrent.futures import ThreadPoolExecutor
+
+    def solve(name: str) -> float:
+        return _liquifab(["solve", str(tmp / "brick.toml"), "-o", str(tmp / name)], "serial", "off")
+
+    alone = solve("alone")
     start = time.perf_counter()
-    runs = [subprocess.Popen([sys.executable, "-m", "liquifab", *args, "-o", str(tmp / f"copy-{k}")], env=env,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for k in range(copies)]
-    codes = [run.wait() for run in runs]
+    with ThreadPoolExecutor(copies) as pool:  # each thread only waits for its process
+        list(pool.map(solve, [f"copy-{k}" for k in range(copies)]))
     together = time.perf_counter() - start
-    if any(codes):
-        raise RuntimeError(f"liquifab solve (copies at once) exited with {codes}")
     return alone, together, copies * alone / together
 
 
