@@ -15,8 +15,13 @@
 (b) Our per-level time against the number of triangles on the reference brick, levels 0..3 (188k triangles),
     the growth exponent p of time ∝ n^p from the last two levels, peak memory of that child process.
 
+(c) Refusals (issue 13: "a refusal in ≤ 10 s"): ``liquifab solve`` as a whole process, default settings, on the two
+    bricks the solver must refuse (:data:`REFUSALS`), wall and CPU seconds against :data:`REFUSAL_TARGET_S`, and the
+    reason it printed. The reference, timed right after on the same first-level problem, is SE's single level
+    (its own verdict on it: not converged, or walls crossed).
+
 ``LIQUIFAB_BENCH_CASES=reference,ring2mm python -m bench solver`` runs some of the cases (names: :data:`CASES`);
-``LIQUIFAB_BENCH_SKIP_B=1`` skips table (b).
+``LIQUIFAB_BENCH_SKIP_B=1`` skips table (b), ``LIQUIFAB_BENCH_SKIP_C=1`` table (c).
 """
 
 from __future__ import annotations
@@ -58,6 +63,12 @@ REFERENCE_EXTRA_LEVEL = ("reference",)
 NO_EXTRA_LEVEL = ("random", "ring2mm", "asymmetric")
 """Cases whose extra SE level would cost many minutes (a 1 / 0.8 / 0.6 mm mesh): the reference is the timed SE
 run's own finest pair + Richardson."""
+REFUSALS = {"closing": ((20.0, 25.0), 5000.0), "pinch": ((15.0, 20.0), 60000.0)}
+"""Table (c): six equal rings (r_in, r_out) and the volume (mm³). closing: 5 ml, far below the ~32 ml these rings
+need (the walls cross; the refusal computes the closing volume for its message); pinch: six 15/20 rings at 60 ml,
+a fold (every start pinches off, then the radius continuation from wider rings is tried)."""
+REFUSAL_TARGET_S = 10.0
+"""Issue 13: a refusal within 10 s (wall time of the ``liquifab solve`` process)."""
 RANDOM_BRICK = (((17.5, 21.95), (23.13, 29.26), (19.02, 24.66), (23.41, 29.27), (20.12, 25.75), (13.3, 20.87)), 73700.0)
 """Brick 00 of the campaign: (r_in, r_out) on +x, -x, +y, -y, +z, -z, and the volume (mm³)."""
 
@@ -74,6 +85,10 @@ def _spec(case: str):
         rings, volume = RANDOM_BRICK
         return BrickSpec(size=80.0, volume=volume, model="shell",
                          rings=[Ring(face=f, r_in=a, r_out=b) for f, (a, b) in zip(FACES, rings)])
+    if case in REFUSALS:
+        (r_in, r_out), volume = REFUSALS[case]
+        return BrickSpec(size=80.0, volume=volume, model="shell",
+                         rings=[Ring(face=f, r_in=r_in, r_out=r_out) for f in FACES])
     if case == "ring2mm":
         rings = [Ring(face="+x", r_in=23.0, r_out=25.0)] + [Ring(face=f, r_in=20.0, r_out=25.0) for f in FACES[1:]]
         return BrickSpec(size=80.0, volume=60000.0, model="shell", rings=rings)
@@ -169,6 +184,47 @@ def _run_cli(case: str) -> dict:
     return dict(seconds=wall, solve_s=float(data.get("seconds", math.nan)), area=data["area_mm2"],
                 H=data["mean_curvature_per_mm"], converged=data["converged"], reason=data.get("reason", ""),
                 levels=levels, process_s=wall, returncode=proc.returncode)
+
+
+def _run_refusal(case: str) -> dict:
+    """``liquifab solve`` on a brick it must refuse: wall and CPU seconds of the process, exit code, last line."""
+    import resource
+
+    with tempfile.TemporaryDirectory(prefix="liquifab-bench-") as tmp:
+        toml = Path(tmp) / f"{case}.toml"
+        toml.write_text(_toml(_spec(case)))
+        argv = [sys.executable, "-m", "liquifab", "solve", str(toml), "-o", str(Path(tmp) / "out")]
+        env = {**os.environ, "LIQUIFAB_CACHE": "off"}
+        cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        started = time.perf_counter()
+        proc = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=PROCESS_TIMEOUT_S)
+        wall = time.perf_counter() - started
+        cpu_after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (cpu_after.ru_utime - cpu_before.ru_utime) + (cpu_after.ru_stime - cpu_before.ru_stime)
+    said = " ".join((proc.stderr or proc.stdout).split())
+    return dict(seconds=wall, cpu_s=cpu, returncode=proc.returncode, said=said)
+
+
+def _table_c(console: Console, have_evolver: bool) -> None:
+    table = Table(title="(c) refusals: liquifab solve as a whole process (defaults), then SE on the same first level")
+    for col in ("brick", "exit", "wall s", "CPU s", "target", "wall / target", "SE s", "SE verdict", "ours / SE",
+                "what ours said"):
+        table.add_column(col, justify="left" if col in ("brick", "SE verdict", "what ours said") else "right")
+    for case in REFUSALS:
+        ours = _run_refusal(case)
+        ev = _run_child("evolver", case, 1) if have_evolver else None
+        ev_ok = ev is not None and "error" not in ev
+        ev_verdict = ("failed: " + ev["error"]) if ev and not ev_ok else ("not run" if ev is None else
+                                                                          ("converged" if ev["converged"] else
+                                                                           ev["reason"][:40]))
+        table.add_row(case, str(ours["returncode"]), f"{ours['seconds']:.1f}", f"{ours['cpu_s']:.1f}",
+                      f"≤ {REFUSAL_TARGET_S:g}", f"{ours['seconds'] / REFUSAL_TARGET_S:.2f}",
+                      f"{ev['seconds']:.1f}" if ev_ok else "—", ev_verdict,
+                      f"{ours['seconds'] / ev['seconds']:.2f}" if ev_ok and ev["seconds"] > 0 else "—",
+                      ours["said"][-90:])
+        console.print(f"[dim]{case}: ours {ours['seconds']:.1f} s wall, {ours['cpu_s']:.1f} s CPU, exit "
+                      f"{ours['returncode']}: {ours['said'][-300:]}")
+    Console(width=TABLE_WIDTH, file=console.file).print(table)
 
 
 def _reference(case: str, timed_ev: dict, extra_ev: dict | None) -> tuple[float | None, float | None, str]:
@@ -282,6 +338,8 @@ def main(console: Console) -> None:
     _table_a(console, results)
     if not os.environ.get("LIQUIFAB_BENCH_SKIP_B"):
         _table_b(console, _run_child("ours", "reference", SCALING_LEVELS))
+    if not os.environ.get("LIQUIFAB_BENCH_SKIP_C"):
+        _table_c(console, have_evolver)
     console.print(f"bench wall time {time.perf_counter() - started:.0f} s")
 
 

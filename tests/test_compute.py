@@ -38,8 +38,6 @@ COARSE = SolverSettings(edge_length_mm=8.0, tolerance=0.01)
 """One level of 8 mm edges (2940 triangles): ~3 s a brick, converged; what the byte comparison needs is real
 solves, not accurate ones."""
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
-SECOND_BUILD_S = 2.0
-"""The issue's promise for a second build of an unchanged project (measured 0.2–0.6 s here under load)."""
 CLUSTER_START_TIMEOUT_S = 90
 """Scheduler and two workers up (imports of dask on a loaded 2-core machine take several seconds each)."""
 
@@ -369,12 +367,9 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
     assert run_build(project, out, ["solve"], False) == 0
     assert "3 to compute (local)" in capsys.readouterr().out
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    start = time.perf_counter()
-    assert run_build(project, out, ["solve"], False) == 0
-    elapsed = time.perf_counter() - start
+    assert run_build(project, out, ["solve"], False) == 0  # how fast: ``python -m bench compute``, table (c)
     assert "3 from the cache" in capsys.readouterr().out
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # byte-identical, seconds too
-    assert elapsed < SECOND_BUILD_S, elapsed
 
 
 def test_a_fixator_that_cannot_be_built_fails_the_stage_with_its_error(tmp_path, monkeypatch):

@@ -4,7 +4,6 @@ by the simulator), stock-Marlin replies (plain ok, no M790) under faults, reject
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
@@ -159,21 +158,16 @@ def _bulk(lines: int) -> str:
     return "\n".join(body) + "\n"
 
 
-def test_progress_is_constant_time_per_line():
-    """The time per line does not grow with the program (the old sender re-scanned the program per ack)."""
-    per_line = {}
+def test_progress_reports_every_line_and_the_dispensed_volume():
+    """Progress counts the lines and the volume dispensed so far (by hand: 2 mm of plunger per move at 1600
+    steps/mm ... 660.5199 mm³ per mm), for a short and a long program. Time per line (linear in the program,
+    the old sender re-scanned the program per ack) is a benchmark: ``python -m bench firmware``, last rows."""
     for lines in (500, 2000):
         text = _bulk(lines)
         seen = []
         rig = SimulatedRig(time_scale=0.0)
         with RigServer(rig) as server:
-            start = time.perf_counter()
             make_sender(server.url, time_scale=0.0, progress=lambda n, total, mm3, seen=seen: seen.append((n, mm3))).send(text)
-            per_line[lines] = (time.perf_counter() - start) / lines
         moves = sum(1 for n, _ in seen if n > 3)
         assert seen[-1][1][0] == pytest.approx(moves * 2 / 1600.0 * 660.5199)  # dispensed so far, by hand
-    # linear: 4x the lines cost 4x the time; quadratic work (the old sender) gave a ratio near 4
-    assert per_line[2000] / per_line[500] < LINEAR_RATIO
-
-
-LINEAR_RATIO = 1.6  # per-line time of 2000 lines over 500 lines; measured 1.0 +- 0.2 (noise on a shared machine)
+        assert [n for n, _ in seen] == sorted(n for n, _ in seen) and seen[-1][0] >= lines

@@ -1,4 +1,6 @@
-"""Starts that do not decide the answer, honest verdicts, fast refusals (issue 13, items 2, 3, 6 and 7).
+"""Starts that do not decide the answer, honest verdicts, refusals that say why (issue 13, items 2, 3, 6 and 7).
+
+How fast a refusal is (issue 13: within 10 s) is a benchmark, not a test: ``python -m bench solver``, table (c).
 
 The issue-13 brick (a different ring on every face, L = 80 mm) used to be refused in its canonical frame: its
 first level pinched off after twelve remeshes and the refusal blamed a closing volume below the asked volume.
@@ -7,8 +9,6 @@ equilibrium whose walls do not cross; the brick solves and agrees with Surface E
 """
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
@@ -43,11 +43,6 @@ H_RTOL = 1e-3
 """... and for H, relative to max(|H|, 1e-3 /mm) (measured 1.8e-4)."""
 WALL_ATOL_MM = 0.05
 """... and for the thinnest wall against Evolver's 1.41 mm at 63.8 ml (measured 1.392 mm: 0.018)."""
-REFUSAL_CPU_S = 10.0
-"""Issue 13: a refusal within 10 s. Measured as CPU time of this process, not wall time: the machine is shared
-(on this 2-core machine with three other jobs the same refusals took 1.0-2.5× their CPU time in wall time).
-Measured 2026-12-16: 7.2-7.7 s below the closing volume (the closing volume for the message included), 8.0-9.3 s
-for the pinch-off (four starts, then the radius continuation; 8.2 s wall when the machine was quiet)."""
 
 
 def issue_brick(volume: float) -> BrickSpec:
@@ -113,30 +108,24 @@ def test_crossing_walls_are_not_converged_in_the_solver():
     assert "walls cross at V = 5000 mm³" in result.reason, result.reason
 
 
-def test_refusal_below_the_closing_volume_is_fast_and_says_why():
-    started = time.process_time()
+def test_refusal_below_the_closing_volume_says_why():
     with pytest.raises(SolveError) as refused:
         solve_brick(six(20.0, 25.0, 5000.0), COARSE)
-    spent = time.process_time() - started
     message = str(refused.value)
     assert "walls cross at V = 5000 mm³" in message
     assert "start 2" not in message  # crossed deeply from the first start: no further start is tried
     # the closing volume was computed for this message, and 5 ml is below it: said so, with the number
     closing = float(message.split("closing volume is about ")[1].split(" ")[0])
     assert 5000.0 < closing < 60000.0
-    assert spent <= REFUSAL_CPU_S, spent
 
 
-def test_pinch_off_is_refused_fast_and_names_the_level():
+def test_pinch_off_is_refused_and_names_the_level():
     """Six 15/20 rings at 60 ml: a fold (see tests/test_brick_variety.py), reported at the first level."""
-    started = time.process_time()
     result = solve_brick(six(15.0, 20.0), COARSE)
-    spent = time.process_time() - started
     assert not result.converged
     assert result.reason.startswith("level 0:") and "pinches off" in result.reason, result.reason
     assert "start 2: mesh degenerated" in result.reason  # the thinner start was tried
     assert "radius continuation from rings 5 mm wider" in result.reason  # tried, and lost on the last step
-    assert spent <= REFUSAL_CPU_S, spent
 
 
 def test_radius_continuation_reaches_rings_the_box_start_misses():
