@@ -58,7 +58,9 @@ import io
 import math
 import os
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -623,6 +625,18 @@ def run_evolver(problem: Problem, *, refine_levels: int = 2, iterations_per_leve
                          datafile=text)
 
 
+PR_SET_PDEATHSIG = 1
+"""Linux ``prctl`` option: the signal a process gets when its parent dies (``<linux/prctl.h>``)."""
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the forked child before exec
+    """Tie the evolver process to ours: a killed test run or bench (SIGKILL, which no ``finally`` sees) otherwise
+    leaves Evolver holding a core for its whole schedule (seen: 20 minutes of a CI run)."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 def _run_process(exe: str, text: str, script: str, *, workdir: str | os.PathLike | None, processes: int,
                  timeout_s: float) -> tuple[str, int, float]:
     """Run ``exe`` on the datafile ``text`` with the command file ``script`` in ``workdir`` (a temporary directory
@@ -643,7 +657,8 @@ def _run_process(exe: str, text: str, script: str, *, workdir: str | os.PathLike
         t0 = time.perf_counter()
         try:
             proc = subprocess.run(argv, cwd=wd, stdin=subprocess.DEVNULL, capture_output=True, text=True,
-                                  timeout=timeout_s)
+                                  timeout=timeout_s,
+                                  preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
         except subprocess.TimeoutExpired as exc:
             out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
             raise EvolverFailed(f"evolver timed out after {timeout_s} s", _tail(out)) from None

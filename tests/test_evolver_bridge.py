@@ -227,3 +227,59 @@ def test_module_imports_only_numpy_stdlib_and_solver():
             roots.add(node.module.split(".")[0])
     assert roots <= {"__future__", "io", "math", "os", "shutil", "subprocess", "tempfile", "time", "dataclasses",
                      "pathlib", "numpy", "solver"}
+
+
+LONG_SCHEDULE = dict(refine_levels=4, iterations_per_level=200)
+"""An Evolver run of minutes (a 0.05 mm catenoid, four refinements): still running when its parent is killed."""
+EVOLVER_STARTED_S = 60.0
+"""How long to wait for the parent to have started Evolver (imports and the datafile take ~1 s; a loaded machine)."""
+
+ORPHAN_PARENT = """
+import sys
+sys.path.insert(0, {root!r})
+from solver import shapes
+from solver.evolver import run_evolver
+run_evolver(shapes.catenoid(radius=1.0, height=1.0, edge=0.05), refine_levels={refine_levels},
+            iterations_per_level={iterations_per_level})
+"""
+
+
+@needs_evolver
+@pytest.mark.evolver
+def test_evolver_dies_with_the_process_that_started_it():
+    """A SIGKILLed caller (a killed test run, no ``finally`` runs) takes its Evolver with it (``PR_SET_PDEATHSIG``):
+    before, the orphan kept a core busy for its whole schedule."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parent.parent)
+    parent = subprocess.Popen([sys.executable, "-c", ORPHAN_PARENT.format(root=root, **LONG_SCHEDULE)])
+    deadline, children = time.monotonic() + EVOLVER_STARTED_S, []
+    try:
+        while not children and time.monotonic() < deadline:
+            time.sleep(0.2)
+            found = subprocess.run(["pgrep", "-P", str(parent.pid), "-x", "evolver"], capture_output=True, text=True)
+            children = [int(pid) for pid in found.stdout.split()]
+        assert children, "the parent never started evolver"
+    finally:
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+
+    def running(pid: int) -> bool:
+        try:
+            state = Path(f"/proc/{pid}/status").read_text().split("State:")[1].split()[0]
+        except (FileNotFoundError, IndexError):
+            return False
+        return state != "Z"
+
+    deadline = time.monotonic() + 10.0
+    while any(running(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    alive = [pid for pid in children if running(pid)]
+    for pid in alive:
+        os.kill(pid, signal.SIGKILL)
+    assert not alive, f"evolver {alive} outlived its killed parent"
