@@ -236,7 +236,34 @@ def _ring_dimensions(lay, ring, tol: float, general: float) -> list[Dimension]:
         dims.append(Dimension("seal_bore", "hdia", "section", 2 * ring.r_seal, tol,
                               f"sliding: O-ring bore for {g.dash}: {g.squeeze_min:.0%}–{g.squeeze_max:.0%} squeeze over ±{tol:g}",
                               (-ring.r_seal, datum), (ring.r_seal, datum), side=1))
+        dims += _lead_in_dimensions(ring, general)
+    if ring.inlet:
+        dims.append(_sprue_dimension(lay, ring, general))
     return dims
+
+
+def _lead_in_dimensions(ring, general: float) -> list[Dimension]:
+    """The seal bore's lead-in chamfer at the ring top: its length along the axis and its mouth diameter."""
+    from fixators.geometry import LEAD_IN_ANGLE_DEG, LEAD_IN_LENGTH_MM
+
+    mouth = ring.r_seal + LEAD_IN_LENGTH_MM * math.tan(math.radians(LEAD_IN_ANGLE_DEG))
+    top = ring.height
+    what = f"{LEAD_IN_LENGTH_MM:g} long at {LEAD_IN_ANGLE_DEG:g}° to the axis: the O-ring enters without being cut"
+    return [Dimension("lead_in", "vlin", "section", LEAD_IN_LENGTH_MM, general, f"sliding: seal-bore lead-in, {what}",
+                      (_r(mouth), _r(top - LEAD_IN_LENGTH_MM)), (_r(mouth), _r(top)), side=1, diameter=False),
+            Dimension("lead_in_mouth", "hdia", "section", 2 * mouth, general, f"sliding: lead-in mouth, {what}",
+                      (_r(-mouth), _r(top)), (_r(mouth), _r(top)), side=1)]
+
+
+def _sprue_dimension(lay, ring, general: float) -> Dimension:
+    """The breakable neck of the inlet channel at its mouth in the wetted face (hidden in the top view)."""
+    from fixators.geometry import SPRUE_NECK_LENGTH_MM, sprue_neck_diameter
+
+    neck = sprue_neck_diameter(lay.config.inlet_channel_diameter_mm)
+    return Dimension("sprue_neck", "dia", "top", neck, general,
+                     f"general: breakable sprue, neck {SPRUE_NECK_LENGTH_MM:g} long at the channel's mouth in the "
+                     f"wetted face (hidden; Ø{lay.config.inlet_channel_diameter_mm:g} channel above): the cured resin "
+                     "snaps off here", _polar(ring.r_channel, ring.boss_angle), angle_deg=ring.boss_angle + 45.0)
 
 
 def _polar(r: float, deg: float) -> tuple[float, float]:
@@ -293,6 +320,53 @@ def _panel_dimensions(lay, face, view: View, tol: float, general: float) -> list
                               f"{depth:g} deep", _polar_at(r.uv, r.r_screw, r.screw_angles[0]),
                               angle_deg=r.screw_angles[0] + 45.0))
     return dims
+
+
+def _joint_dimensions(lay, part, general: float) -> list[Dimension]:
+    """A piece of a split panel: the first split joint of each kind it holds — the heat-set insert's hole in its butt
+    face (depth along the screw, hidden) or the screw head's pocket (length along the screw, open to the outer
+    face) — with how many of each the piece has (``fixators.layout.SplitJoint``)."""
+    from fixators.build import panel_name
+    from fixators.layout import INSERT_HOLE_EXTRA_MM, POCKET_ROOM_MM, SPLIT_END_WALL_MM
+    from fixators.screws import screw_length
+
+    split = lay.splits.get(part.face) if part.role == "panel" else None
+    if split is None:
+        return []
+    k = int(part.name[len(panel_name(part.face)):])
+    fast = lay.fastener
+    hole = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
+    pocket = screw_length(SPLIT_END_WALL_MM, hole, fast["insert_length_mm"], lay.config.fastener)[0] + \
+        fast["head_height_mm"] + POCKET_ROOM_MM
+    inserts = [j for j in split.joints if j.pieces[0] == k]
+    pockets = [j for j in split.joints if j.pieces[1] == k]
+    dims = []
+    if inserts:
+        j = inserts[0]
+        dims.append(_along_joint(j, "joint_insert", 0.0, hole, -j.pocket_side, general,
+                                 f"insert: {len(inserts)}× heat-set insert {fast['insert_outer_mm']:g} x "
+                                 f"{fast['insert_length_mm']:g} in the butt face, hole Ø{fast['insert_hole_mm']:g} "
+                                 f"{hole:g} deep (hidden), axis {j.z:.2f} above the inner face"))
+    if pockets:
+        j = pockets[0]
+        dims.append(_along_joint(j, "joint_pocket", SPLIT_END_WALL_MM, SPLIT_END_WALL_MM + pocket, j.pocket_side,
+                                 general, f"screw: {len(pockets)}× pocket for the {lay.config.fastener} joint screw's "
+                                 f"head, {fast['head_diameter_mm'] + 2 * lay.printer.clearance_mm:g} wide; clearance "
+                                 f"hole Ø{fast['clearance_hole_mm']:g} through the {SPLIT_END_WALL_MM:g} mm end wall"))
+    return dims
+
+
+def _along_joint(joint, name: str, start: float, end: float, side: int, general: float, fit: str) -> Dimension:
+    """A linear top-view dimension along a split joint's screw axis, ``start`` to ``end`` mm from the cut."""
+    along = 0 if joint.axis == "u" else 1
+
+    def point(depth: float) -> tuple[float, float]:
+        p = [0.0, 0.0]
+        p[along], p[1 - along] = joint.at + side * depth, joint.across
+        return (_r(p[0]), _r(p[1]))
+
+    return Dimension(name, "hdia" if along == 0 else "vlin", "top", end - start, general, fit, point(start),
+                     point(end), side=1, diameter=False)
 
 
 def _polar_at(centre, r: float, deg: float) -> tuple[float, float]:
@@ -419,7 +493,7 @@ def part_sheet(part, lay, variant: str, quantity: int = 1) -> Sheet:
     if part.role.startswith("panel"):
         rings = [r for r in lay.rings if r.geo.face == part.face]
         section = section_view(local, rings[0].uv[1] if rings else 0.0)
-        dims = _panel_dimensions(lay, part.face, top, tol, general)
+        dims = _panel_dimensions(lay, part.face, top, tol, general) + _joint_dimensions(lay, part, general)
     else:
         section = section_view(local)
         ring = lay.ring(part.ring)

@@ -127,6 +127,16 @@ def test_ring_sheet_dimensions_match_the_brep_and_carry_the_printer_tolerance(dr
         assert round(dims["spigot"][0] / 2, 4) == max(cylinders)  # the seat spigot is the outermost cylinder
         if "seal_bore" in dims:
             assert round(dims["seal_bore"][0] / 2, 4) in cylinders
+            # the lead-in: a cone from the seal bore (its circle lead_in below the top) to the mouth at the top
+            lay_ring = fixator.layout.ring(ring.label)
+            n = np.asarray(ring.normal, float)
+            top = np.asarray(ring.center, float) + lay_ring.height * n
+            mouth = _circles_in_plane(part.solid, top, n)
+            assert any(abs(2 * r - dims["lead_in_mouth"][0]) < 1e-3 for r in mouth), (mouth, dims["lead_in_mouth"])
+            start = _circles_in_plane(part.solid, top - dims["lead_in"][0] * n, n)
+            assert any(abs(r - lay_ring.r_seal) < 1e-3 for r in start), (start, lay_ring.r_seal)
+        if "sprue_neck" in dims:
+            assert dims["sprue_neck"][0] == pytest.approx(fixator.settings["sprue_neck_diameter_mm"], abs=MEASURE_TOL_MM)
 
 
 def test_plug_and_panel_sheets_dimension_faces_that_exist(drawn):

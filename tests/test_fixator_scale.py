@@ -128,6 +128,25 @@ def test_200_mm_brick_panels_split_into_pieces_that_fit_with_walls_kept():
     assert _inside(pocket_piece, at(2.0, hole_r + 0.3, joint.z, side))       # the end wall the screw clamps
     assert not _inside(pocket_piece, at(8.0, 0.0, lay.s - 0.2, side))        # the pocket, open to the outer face
     assert _inside(pocket_piece, at(8.0, 0.0, lay.printer.min_wall_mm / 2, side))  # its floor
+    # the drawings dimension the joints where the model has them: each end of the dimension, just inside and
+    # just outside the feature, read off the pieces' B-rep (panel frame: the dimension's points are u, v)
+    from fixators.drawings import part_sheet
+
+    for name, solid, role in ((names[joint.pieces[0]], insert_piece, "joint_insert"),
+                              (names[joint.pieces[1]], pocket_piece, "joint_pocket")):
+        dim = next(d for d in part_sheet(fixator.part(name), lay, "v1").dimensions if d.name == role)
+        start, end = np.asarray(dim.p1, float), np.asarray(dim.p2, float)
+        step = (end - start) / np.linalg.norm(end - start) * 0.5
+        z = joint.z if role == "joint_insert" else lay.s - 0.2
+        assert dim.value == pytest.approx(np.linalg.norm(end - start), abs=1e-3)
+        assert not _inside(solid, tuple(plane.from_local_coords((*(end - step), z)))), role  # the feature's end
+        assert _inside(solid, tuple(plane.from_local_coords((*(end + step), z)))), role      # and past it
+        if role == "joint_insert":
+            count = sum(j.pieces[0] == joint.pieces[0] for j in lay.splits[face].joints)
+            assert dim.value == pytest.approx(depth) and f"{count}× heat-set insert" in dim.fit
+        else:
+            assert _inside(solid, tuple(plane.from_local_coords((*(start - step), z))))     # the end wall
+            assert not _inside(solid, tuple(plane.from_local_coords((*(start + step), z))))  # the pocket
 
 
 def test_40_mm_brick_joint_inserts_error_names_fastener_fixes_that_work():
