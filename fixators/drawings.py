@@ -491,8 +491,10 @@ def part_sheet(part, lay, variant: str, quantity: int = 1) -> Sheet:
     local = _local(part, lay)
     top = top_view(local)
     if part.role.startswith("panel"):
-        rings = [r for r in lay.rings if r.geo.face == part.face]
-        section = section_view(local, rings[0].uv[1] if rings else 0.0)
+        # through a ring seat of this panel (or piece of a split panel), else across the piece's middle
+        x0, y0, x1, y1 = top.bounds()
+        rings = [r for r in lay.rings if r.geo.face == part.face and x0 < r.uv[0] < x1 and y0 < r.uv[1] < y1]
+        section = section_view(local, rings[0].uv[1] if rings else _r((y0 + y1) / 2))
         dims = _panel_dimensions(lay, part.face, top, tol, general) + _joint_dimensions(lay, part, general)
     else:
         section = section_view(local)

@@ -134,7 +134,10 @@ def test_200_mm_brick_panels_split_into_pieces_that_fit_with_walls_kept():
 
     for name, solid, role in ((names[joint.pieces[0]], insert_piece, "joint_insert"),
                               (names[joint.pieces[1]], pocket_piece, "joint_pocket")):
-        dim = next(d for d in part_sheet(fixator.part(name), lay, "v1").dimensions if d.name == role)
+        sheet = part_sheet(fixator.part(name), lay, "v1")
+        section = next(v for v in sheet.views if v.name == "section")
+        assert len(section.lines) + len(section.polylines) >= 4, name  # the section A–A cuts through the piece
+        dim = next(d for d in sheet.dimensions if d.name == role)
         start, end = np.asarray(dim.p1, float), np.asarray(dim.p2, float)
         step = (end - start) / np.linalg.norm(end - start) * 0.5
         z = joint.z if role == "joint_insert" else lay.s - 0.2
