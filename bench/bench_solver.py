@@ -145,7 +145,7 @@ def _child(engine: str, case: str, levels: int) -> dict:
         evl = result.levels
         H = 0.5 * extrapolate_levels(evl, "pressure")[0] if evl[0]["pressure"] is not None else 0.0
         out = dict(seconds=result.seconds, area=extrapolate_levels(evl, "area")[0], H=H, converged=result.converged,
-                   reason=result.reason, levels=[dict(lv) for lv in evl])
+                   reason=result.reason, levels=[dict(lv) for lv in evl], wall_min=_evolver_wall_min(result))
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
@@ -217,6 +217,8 @@ def _table_c(console: Console, have_evolver: bool) -> None:
         ev_verdict = ("failed: " + ev["error"]) if ev and not ev_ok else ("not run" if ev is None else
                                                                           ("converged" if ev["converged"] else
                                                                            ev["reason"][:40]))
+        if ev_ok and ev.get("wall_min") is not None:
+            ev_verdict += f"; min wall {ev['wall_min']:.2f} mm"
         table.add_row(case, str(ours["returncode"]), f"{ours['seconds']:.1f}", f"{ours['cpu_s']:.1f}",
                       f"≤ {REFUSAL_TARGET_S:g}", f"{ours['seconds'] / REFUSAL_TARGET_S:.2f}",
                       f"{ev['seconds']:.1f}" if ev_ok else "—", ev_verdict,
@@ -225,6 +227,22 @@ def _table_c(console: Console, have_evolver: bool) -> None:
         console.print(f"[dim]{case}: ours {ours['seconds']:.1f} s wall, {ours['cpu_s']:.1f} s CPU, exit "
                       f"{ours['returncode']}: {ours['said'][-300:]}")
     Console(width=TABLE_WIDTH, file=console.file).print(table)
+
+
+def _evolver_wall_min(result) -> float | None:
+    """Thinnest wall of SE's final mesh (signed: negative where its surfaces crossed), measured as ours is."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from solver.result import INNER
+    from solver.solve import wall_thickness
+
+    thickness = wall_thickness(SimpleNamespace(faces=result.faces, face_labels=result.face_labels), result.vertices)
+    if thickness is None:
+        return None
+    values = thickness[np.unique(result.faces[result.face_labels == INNER])]
+    return float(np.nanmin(values)) if np.isfinite(values).any() else None
 
 
 def _reference(case: str, timed_ev: dict, extra_ev: dict | None) -> tuple[float | None, float | None, str]:
