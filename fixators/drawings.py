@@ -24,11 +24,10 @@ from __future__ import annotations
 import contextlib
 import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fixators.files import atomic_write
 from fixators.geometry import MARK_DEPTH_MM
 from fixators.partnumbers import REVISION, part_number
 
@@ -869,27 +868,6 @@ def pdf_bytes(contents: list[bytes]) -> bytes:
     out += (f"trailer\n<< /Size {len(objects) + 1} /Root 1 0 R /Info << /Creator (LiquiFab CAD) >> >>\n"
             f"startxref\n{xref}\n%%EOF\n").encode()
     return bytes(out)
-
-
-OUTPUT_FILE_MODE = 0o644
-"""Permissions of the files written atomically: readable by everyone, as the stage's other outputs."""
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and one rename: a reader sees the old
-    file or the whole new one.
-
-        >>> atomic_write(Path("out/drawings/drawings.pdf"), pdf)   # doctest: +SKIP
-    """
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            os.fchmod(handle.fileno(), OUTPUT_FILE_MODE)  # mkstemp makes it 0600
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_drawings(directory: Path, fixator, variant: str | None = None) -> list[Path]:

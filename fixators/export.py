@@ -13,11 +13,13 @@ import json
 import math
 import re
 import struct
+import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from fixators.files import atomic_write
 from fixators.model import Fixator
 
 FIXED_TIMESTAMP = "2000-01-01T00:00:00"
@@ -37,15 +39,17 @@ def _step(fixator: Fixator, path: Path) -> None:
         shape.color = bd.Color(*part.color, alpha)
         children.append(shape)
     assembly = bd.Compound(children=children, label="fixator")
-    bd.export_step(assembly, str(path), timestamp=FIXED_TIMESTAMP, write_pcurves=False)  # readers rebuild them; half the size
-    text = path.read_bytes()
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.") as scratch:  # the exporter's own bytes
+        raw = Path(scratch) / "raw.step"
+        bd.export_step(assembly, str(raw), timestamp=FIXED_TIMESTAMP, write_pcurves=False)  # readers rebuild them; half the size
+        text = raw.read_bytes()
     # Make the FILE_NAME line deterministic whatever the OCCT version writes there.
     text = re.sub(rb"FILE_NAME\('([^']*)','[^']*'", rb"FILE_NAME('\1','" + FIXED_TIMESTAMP.encode() + b"'", text, count=1)
     # Assembly-usage ids come from a process-wide counter: number them in file order.
     counter = iter(range(1, 1 << 30))
     text = re.sub(rb"NEXT_ASSEMBLY_USAGE_OCCURRENCE\('[^']*'",
                   lambda m: b"NEXT_ASSEMBLY_USAGE_OCCURRENCE('%d'" % next(counter), text)
-    path.write_bytes(canonical_styling(text))
+    atomic_write(path, canonical_styling(text))
 
 
 _ENTITY = re.compile(rb"#(\d+)\s*=\s*(.*?);\s*\n(?=#\d+\s*=|ENDSEC;)", re.S)
@@ -130,7 +134,7 @@ def _stl(mesh, path: Path, name: str) -> None:
     header = f"LiquiFab fixator part {name}".encode()[:80].ljust(80, b" ")
     data = np.zeros(len(tri), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
     data["n"], data["v"] = normals, tri
-    path.write_bytes(header + struct.pack("<I", len(tri)) + data.tobytes())
+    atomic_write(path, header + struct.pack("<I", len(tri)) + data.tobytes())
 
 
 def _3mf(part, path: Path, material: str, bed_centre: tuple[float, float]) -> None:
@@ -180,7 +184,7 @@ def _3mf(part, path: Path, material: str, bed_centre: tuple[float, float]) -> No
             info.external_attr = 0o644 << 16
             info.create_system = 3
             archive.writestr(info, text.encode())
-    path.write_bytes(buffer.getvalue())
+    atomic_write(path, buffer.getvalue())
 
 
 def write_3mf(part, path: Path, printer) -> None:
@@ -244,13 +248,14 @@ def write_outputs(directory: Path, fixator: Fixator) -> list[Path]:
         written += [stl, tmf]
     rows = fixator.bom
     bom_csv = directory / "bom.csv"
-    with bom_csv.open("w", newline="") as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        writer.writerow(["part", "kind", "material", "quantity", "notes", "print_time_h", "filament_g"])
-        for r in rows:
-            writer.writerow([r.part, r.kind, r.material, r.quantity, r.notes,
-                             "" if r.print_time_h is None else f"{r.print_time_h:g}",
-                             "" if r.filament_g is None else f"{r.filament_g:g}"])
+    table = io.StringIO(newline="")
+    writer = csv.writer(table, lineterminator="\n")
+    writer.writerow(["part", "kind", "material", "quantity", "notes", "print_time_h", "filament_g"])
+    for r in rows:
+        writer.writerow([r.part, r.kind, r.material, r.quantity, r.notes,
+                         "" if r.print_time_h is None else f"{r.print_time_h:g}",
+                         "" if r.filament_g is None else f"{r.filament_g:g}"])
+    atomic_write(bom_csv, table.getvalue().encode("utf-8"))
     written.append(bom_csv)
     bom_md = directory / "bom.md"
     lines = ["# Fixator bill of materials", "", "| part | kind | material | qty | print time (h) | filament (g) | notes |",
@@ -261,13 +266,13 @@ def write_outputs(directory: Path, fixator: Fixator) -> list[Path]:
         lines.append(f"| {r.part} | {r.kind} | {r.material} | {r.quantity} | {hours} | {grams} | {r.notes} |")
     lines += ["", f"Ports: inlet on ring {fixator.ports['inlet']}, inflation on ring {fixator.ports['inflation']}, "
                   f"illumination (sealing plug) on ring {fixator.ports['illumination']}.", ""]
-    bom_md.write_text("\n".join(lines))
+    atomic_write(bom_md, "\n".join(lines).encode("utf-8"))
     written.append(bom_md)
     report = directory / "fixator.json"
-    report.write_text(json.dumps(check_report(fixator), indent=2, sort_keys=True, ensure_ascii=False) + "\n")
+    atomic_write(report, (json.dumps(check_report(fixator), indent=2, sort_keys=True, ensure_ascii=False) + "\n").encode("utf-8"))
     written.append(report)
     if fixator.layout is not None:
-        from fixators.drawings import atomic_write, write_drawings
+        from fixators.drawings import write_drawings
         from fixators.instructions import assembly_instructions
         from fixators.pictures import write_pictures
 

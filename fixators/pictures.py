@@ -267,7 +267,7 @@ def write_pictures(directory: Path, fixator) -> list[Path]:
         >>> write_pictures(Path("out"), fixator)[0].name          # doctest: +SKIP
         'exploded.png'
     """
-    from fixators.drawings import atomic_write
+    from fixators.files import atomic_write
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
