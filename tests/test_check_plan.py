@@ -80,8 +80,9 @@ def test_check_warns_about_syringe_refills(tmp_path):
 
 
 def test_check_warns_about_panels_larger_than_the_bed(tmp_path):
-    """A 200 mm brick's panels (223 mm with their flanges) do not fit the default 250 × 210 bed: `check` says so
-    before anything is built; the 80 mm reference brick gets no such warning."""
+    """A 200 mm brick's panels (223 mm with their flanges) do not fit the default fdm profile's 220 × 220 bed
+    (fixators/data/printers.json): `check` says so before anything is built; the 80 mm reference brick gets no such
+    warning."""
     text = '[brick]\nsize = 200.0\nvolume = 600000.0\n' + RING.replace("bricks.rings", "brick.rings").format(
         faces='"all"', r_in=50.0).replace("r_out = 25.0", "r_out = 62.0")
     run = check(tmp_path, text)
