@@ -15,7 +15,7 @@ from fixators.errors import FixatorError
 from fixators.layout import Layout, plan_layout
 from fixators.model import BomRow, Fixator, FixatorChecks, FixatorPart, PartCheck
 from fixators.partnumbers import DEFAULT_VARIANT, REVISION, marking, part_number
-from fixators.profiles import FixatorConfig, PrinterConfig, fitting_profiles
+from fixators.profiles import FixatorConfig, PrinterConfig, fits, fitting_profiles
 from fixators.screws import screw_length
 from solver.result import SolveResult
 
@@ -127,7 +127,7 @@ def _part_mesh_check(part: FixatorPart, lay: Layout, liquid: SolveResult, liquid
     size = tuple(float(x) for x in (hi - lo))
     printed = part.print_mesh().bounds if part.print_to_frame is not None else mesh.bounds
     print_size = tuple(float(x) for x in (printed[1] - printed[0]))
-    fit, _ = ck.fits(print_size, lay.printer.build_volume_mm, upright=part.print_to_frame is not None)
+    fit, _ = fits(print_size, lay.printer.build_volume_mm, upright=part.print_to_frame is not None)
     solids = part.solid.solids()
     valid = bool(part.solid.is_valid) and len(solids) == 1 and part.solid.volume > 0
     return PartCheck(
@@ -162,7 +162,7 @@ def check_parts(parts: tuple[FixatorPart, ...], lay: Layout, liquid: SolveResult
             upright = part.print_to_frame is not None
             size = tuple(float(x) for x in np.ptp(part.print_mesh().bounds if upright else part.mesh.bounds, axis=0))
             problems.append(f"{part.name}: does not fit the build volume in its print pose: "
-                            f"{ck.fits(size, lay.printer.build_volume_mm, upright)[1]}; {fitting_profiles(size, upright)}"
+                            f"{fits(size, lay.printer.build_volume_mm, upright)[1]}; {fitting_profiles(size, upright)}"
                             + (" (no cut into pieces clears its rings and joints)" if part.role == "panel" else ""))
         if pc.clearance_min_mm < margin:
             what = "cuts into the liquid" if pc.clearance_min_mm < 0 else "is too close to the liquid"

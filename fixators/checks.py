@@ -9,7 +9,6 @@ import igl
 import numpy as np
 import trimesh
 
-from fixators.profiles import fits  # noqa: F401  (the build-volume check lives with the printer profiles)
 from solver.result import CLOSURE, INNER, OUTER
 
 SAMPLE_DENSITY_PER_MM2 = 0.4

@@ -261,7 +261,7 @@ def test_wall_check_catches_thin_wall(reference):
 
 
 def test_build_volume_reports_axis(reference):
-    from fixators.checks import fits
+    from fixators.profiles import fits
 
     ok, why = fits((130.0, 130.0, 8.0), (100.0, 120.0, 250.0))
     assert not ok and "exceeds" in why and "mm along" in why
