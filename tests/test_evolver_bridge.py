@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import io
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -244,8 +245,25 @@ run_evolver(shapes.catenoid(radius=1.0, height=1.0, edge=0.05), refine_levels={r
 """
 
 
+def _children_named(parent: int, name: str) -> list[int]:
+    """Process ids whose parent is ``parent`` and whose command name is ``name``, read from /proc (no procps)."""
+    from pathlib import Path
+
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:  # the process ended while we looked
+            continue
+        comm, rest = text[text.index("(") + 1:text.rindex(")")], text[text.rindex(")") + 2:].split()
+        if comm == name and int(rest[1]) == parent:
+            found.append(int(stat.parent.name))
+    return found
+
+
 @needs_evolver
 @pytest.mark.evolver
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux (/proc, PR_SET_PDEATHSIG)")
 def test_evolver_dies_with_the_process_that_started_it():
     """A SIGKILLed caller (a killed test run, no ``finally`` runs) takes its Evolver with it (``PR_SET_PDEATHSIG``):
     before, the orphan kept a core busy for its whole schedule."""
@@ -262,8 +280,7 @@ def test_evolver_dies_with_the_process_that_started_it():
     try:
         while not children and time.monotonic() < deadline:
             time.sleep(0.2)
-            found = subprocess.run(["pgrep", "-P", str(parent.pid), "-x", "evolver"], capture_output=True, text=True)
-            children = [int(pid) for pid in found.stdout.split()]
+            children = _children_named(parent.pid, "evolver")
         assert children, "the parent never started evolver"
     finally:
         parent.send_signal(signal.SIGKILL)
