@@ -6,16 +6,25 @@ whole ``liquifab`` process (imports, cluster start-up and file writing included)
 
 * serially (``--scheduler serial``, no cache),
 * on the embedded local cluster (``--scheduler local``: one process per core, no cache),
-* from the result cache (a second run after a run that filled it),
+* from the result cache (a second run after a run that filled it; a run that had to solve — an edit of the solver's
+  sources meanwhile changes every key — is marked ``MISS``, not counted as a cache time),
 
-with the wall times, the ratios serial / local and serial / cache, and the best ratio the tasks allow on this
-machine's cores (the sum of the serial run's per-task seconds over the longest-first schedule's makespan: three
-equal solves on two cores cannot beat 1.5×). The issue's targets on 2 cores: local ≥ 1.7× serial, cache ≥ 20×.
-The machine's own ceiling is printed below the table: one serial solve alone against as many copies as cores
+each :data:`REPEATS` times; the table shows the best time of each and the spread (slowest − best), the ratios of the
+best times, and two ceilings: the best serial / local the tasks allow on this machine's cores (the sum of the serial
+run's per-task seconds over the longest-first schedule's makespan: three equal solves on two cores cannot beat
+1.5×), and the best serial / cache any cache allows (serial over the start-up floor: ``liquifab --version``, the
+interpreter and the command tree, which every run pays). The issue's targets on 2 cores: local ≥ 1.7× serial, cache
+≥ 20×. The machine's own ceiling is printed below the table: one serial solve alone against as many copies as cores
 started at once (:func:`machine_ratio`; no Dask involved).
-(c) ``liquifab solve`` of the examples a second time (from the cache), in seconds (target < 2 s). Solver settings:
-``BENCH_EDGE_MM`` (two levels, 8 and 4 mm edges). The load average is printed with every measurement: other work
-on the machine takes cores from the cluster.
+(c) ``liquifab solve`` of the examples a second time (from the cache), in seconds (target < 2 s).
+
+Solver settings: the project defaults (``[solver]`` left out: what users run; three levels, 8 / 4 / 2 mm, ~47k
+triangles a brick, a few seconds each). The earlier ``BENCH_EDGE_MM = 4`` was coarser in name only: it ended on the
+same 47 040-triangle mesh (the area tolerance added the 2 mm level). The habitat stays three solves, as the issue
+describes it: a habitat build with its fixator variants (three more tasks) took 2.5–8 min a build on 2 cores (two
+builds 5–16 min, ``tests/test_compute.py``), and the table needs four builds per repeat: its ceiling is printed
+instead. ``uptime``'s load average is printed with every measurement: other work on the machine takes cores from the
+cluster.
 """
 
 from __future__ import annotations
@@ -33,27 +42,26 @@ from rich.console import Console
 from rich.table import Table
 
 ROOT = Path(__file__).resolve().parent.parent
-BENCH_EDGE_MM = 4.0
-"""Finest edge of the bench's solves: two levels (8, 4 mm; ~12k triangles), a few seconds per brick — long
-enough that the cluster's start-up is not the whole story, short enough for ``make bench``."""
 TARGET_LOCAL = 1.7
 TARGET_CACHE = 20.0
 TARGET_SECOND_BUILD_S = 2.0
+REPEATS = 2
+"""Every measurement is taken this often (the best counts, the spread is shown): the 2 cores are shared with other
+work, which only ever makes a run slower."""
 VOLUMES = (45000.0, 80000.0, 8)
 """``--volume START:STOP:N`` of the sweep: 45, 50, …, 80 ml."""
 HABITAT_VOLUMES = (50000.0, 60000.0, 70000.0)
 RINGS = '[[{table}.rings]]\nface = "all"\nr_in = 20.0\nr_out = 25.0\n'
-SOLVER = f"\n[solver]\nedge_length_mm = {BENCH_EDGE_MM}\n"
 
 
 def _habitat_text() -> str:
     bricks = "".join(f'\n[[bricks]]\nname = "T{i}"\nposition = [{i}, 0, 0]\nsize = 80.0\nvolume = {v}\n'
                      + RINGS.format(table="bricks") for i, v in enumerate(HABITAT_VOLUMES))
-    return bricks + SOLVER
+    return bricks
 
 
 def _brick_text() -> str:
-    return "[brick]\nsize = 80.0\nvolume = 60000.0\n" + RINGS.format(table="brick") + SOLVER
+    return "[brick]\nsize = 80.0\nvolume = 60000.0\n" + RINGS.format(table="brick")
 
 
 def _liquifab(args: list[str], scheduler: str, cache: str) -> float:
@@ -104,39 +112,73 @@ def _task_seconds(out: Path, sweep: bool) -> list[float]:
     return [float(json.loads(p.read_text())["seconds"]) for p in sorted(out.glob("solutions/*/solution.json"))]
 
 
-def _row(table: Table, name: str, args, tmp: Path, sweep: bool) -> None:
-    """Serial, local, cache for one piece of work (each a whole process), one row of the table."""
-    loads = [os.getloadavg()[0]]
-    serial = _liquifab([*args, "-o", str(tmp / f"{name}-serial")], "serial", "off")
-    loads.append(os.getloadavg()[0])
-    local = _liquifab([*args, "-o", str(tmp / f"{name}-local")], "local", "off")
-    loads.append(os.getloadavg()[0])
+def _entries(cache: str) -> int:
+    """Complete entries in a cache folder (a run served from the cache adds none)."""
+    return sum(1 for _ in Path(cache).rglob("result.json"))
+
+
+def _spread(times: list[float], digits: int = 1) -> str:
+    """``best (+spread)`` of repeated wall times, s."""
+    return f"{min(times):.{digits}f} (+{max(times) - min(times):.{digits}f})"
+
+
+def startup_floor() -> list[float]:
+    """Wall times of ``liquifab --version`` (the interpreter and the command tree: what every run pays), s."""
+    times = []
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "liquifab", "--version"], env={**os.environ, "PYTHONPATH": str(ROOT)},
+                       stdout=subprocess.DEVNULL, check=True)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def _row(table: Table, name: str, args, tmp: Path, sweep: bool, floor: float) -> None:
+    """Serial, local, cache for one piece of work (each a whole process, :data:`REPEATS` times), one row."""
+    serial, local, cached, loads, misses = [], [], [], [], 0
     cache = str(tmp / f"{name}-cache")
-    _liquifab([*args, "-o", str(tmp / f"{name}-fill")], "local", cache)
-    cached = _liquifab([*args, "-o", str(tmp / f"{name}-cached")], "local", cache)
-    ideal = best_ratio(_task_seconds(tmp / f"{name}-serial", sweep), os.cpu_count() or 1)
-    table.add_row(name, f"{serial:.1f}", f"{local:.1f}", f"{cached:.2f}",
-                  f"{serial / local:.2f}× (≥ {TARGET_LOCAL:g})", f"{ideal:.2f}×",
-                  f"{serial / cached:.0f}× (≥ {TARGET_CACHE:g})", " / ".join(f"{x:.1f}" for x in loads))
+    for k in range(REPEATS):
+        loads.append(os.getloadavg()[0])
+        serial.append(_liquifab([*args, "-o", str(tmp / f"{name}-serial-{k}")], "serial", "off"))
+        loads.append(os.getloadavg()[0])
+        local.append(_liquifab([*args, "-o", str(tmp / f"{name}-local-{k}")], "local", "off"))
+        loads.append(os.getloadavg()[0])
+        if k == 0 or misses:
+            _liquifab([*args, "-o", str(tmp / f"{name}-fill-{k}")], "local", cache)
+        before = _entries(cache)
+        elapsed = _liquifab([*args, "-o", str(tmp / f"{name}-cached-{k}")], "local", cache)
+        if _entries(cache) == before:
+            cached.append(elapsed)
+        else:  # the code fingerprint changed between the fill and this run: it solved, not a cache time
+            misses += 1
+    ideal = best_ratio(_task_seconds(tmp / f"{name}-serial-0", sweep), os.cpu_count() or 1)
+    cache_cell = _spread(cached, 2) if cached else "MISS"
+    cache_ratio = f"{min(serial) / min(cached):.1f}× (≥ {TARGET_CACHE:g})" if cached else "—"
+    table.add_row(name, _spread(serial), _spread(local), cache_cell + (f" {misses} MISS" if cached and misses else ""),
+                  f"{min(serial) / min(local):.2f}× (≥ {TARGET_LOCAL:g})", f"{ideal:.2f}×", cache_ratio,
+                  f"{min(serial) / floor:.0f}×", " / ".join(f"{x:.1f}" for x in loads))
 
 
 def main(console: Console) -> None:
-    table = Table(title=f"compute engine, whole processes one after the other ({os.cpu_count()} cores; solver edge "
-                        f"{BENCH_EDGE_MM:g} mm; best: the tasks' serial seconds over a longest-first schedule)",
-                  title_justify="left")
-    for column in ("work", "serial s", "local s", "cache s", "serial/local", "best", "serial/cache",
-                   "load (serial/local/cache)"):
+    cores = os.cpu_count() or 1
+    table = Table(title=f"compute engine, whole processes one after the other ({cores} cores; default solver "
+                        f"settings; best of {REPEATS} (+spread); best: the tasks' serial seconds over a longest-first "
+                        f"schedule; floor: serial over the start-up of `liquifab --version`)", title_justify="left")
+    for column in ("work", "serial s", "local s", "cache s", "serial/local", "best", "serial/cache", "floor",
+                   "load (serial/local/cache)…"):
         table.add_column(column, justify="right" if column != "work" else "left")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         (tmp / "habitat.toml").write_text(_habitat_text())
         (tmp / "brick.toml").write_text(_brick_text())
+        floor = startup_floor()
+        console.print(f"start-up floor (`liquifab --version`): {_spread(floor, 2)} s; {_uptime()}", highlight=False)
         start, stop, n = VOLUMES
         _row(table, "8-point volume sweep", ["sweep", str(tmp / "brick.toml"), "--volume", f"{start:g}:{stop:g}:{n}",
-                                             "--no-marks"], tmp, sweep=True)
-        _row(table, "3-type habitat (solve)", ["solve", str(tmp / "habitat.toml")], tmp, sweep=False)
+                                             "--no-marks"], tmp, sweep=True, floor=min(floor))
+        _row(table, "3-type habitat (solve)", ["solve", str(tmp / "habitat.toml")], tmp, sweep=False, floor=min(floor))
         console.print(table)
-        cores = os.cpu_count() or 1
+        console.print(_uptime(), highlight=False)
         alone, together, ratio = machine_ratio(tmp, cores)
         console.print(f"the machine without Dask: one serial solve of the brick {alone:.1f} s alone, {cores} copies at "
                       f"once {together:.1f} s: {ratio:.2f}× the throughput (the ceiling for serial/local above; "
@@ -152,6 +194,15 @@ def main(console: Console) -> None:
             second = _liquifab(["solve", source, "-o", str(tmp / f"{name}-2")], "local", cache)
             examples.add_row(name, f"{first:.1f}", f"{second:.2f}", "yes" if second < TARGET_SECOND_BUILD_S else "NO")
         console.print(examples)
+        console.print(_uptime(), highlight=False)
+
+
+def _uptime() -> str:
+    """``uptime``'s line (load averages over 1, 5, 15 min): what else ran while this was measured."""
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 if __name__ == "__main__":

@@ -50,7 +50,9 @@ MAX_WORKERS = 1024
 CONNECT_TIMEOUT_S = 10.0
 """How long to wait for a remote scheduler before giving up with an error naming its address."""
 POLL_S = 0.25
-"""How often the progress display asks the scheduler what is running (a cheap call; 4 per second is smooth)."""
+"""How often the progress display asks the scheduler what is running (a cheap call; 4 per second is smooth). A task
+that finishes wakes the client at once (a done-callback sets an event the loop waits on): the last one's result is
+not held up by a poll interval (a plain ``sleep(POLL_S)`` held it up to ``POLL_S``, half of it on average)."""
 WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
                  "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 """Local workers run without Dask's statistical profiler (it samples every stack each 10 ms, holding the GIL: a
@@ -65,9 +67,10 @@ solver: :attr:`Task.imports`) are already loaded: 2 workers were up and warm in 
 ``spawn`` (a fresh interpreter importing distributed, numpy, scipy and the solver in each worker, measured at load
 4.7 on 2 cores). ``spawn`` where fork is not safe: other platforms, and work whose libraries keep threads across a
 fork (OpenCascade's thread pool: the fixator stage passes ``start_method=SPAWN``)."""
-FORK_IMPORTS = ("liquifab.solving",)
-"""Imported in this process before a forked local cluster starts, whatever the tasks: the solver (numpy, scipy), which
-every solve and sweep-point task needs and which would otherwise be imported by each worker at its first task."""
+FORK_IMPORTS = ("liquifab.solving", "solver.shapes", "solver.solve")
+"""Imported in this process before a forked local cluster starts, whatever the tasks: the solver (numpy, scipy,
+triangle), which every solve and sweep-point task needs and which would otherwise be imported by each worker at its
+first task. ``liquifab.solving`` itself imports them only when it solves (a run served from the cache never does)."""
 WORKER_BLAS_THREADS = 1
 """BLAS / OpenMP threads in a local worker (set by :func:`dask_setup` with threadpoolctl): one worker process per
 core already fills the cores, and a worker whose BLAS started a thread per core on top oversubscribes them."""
@@ -335,14 +338,19 @@ def _run_distributed(tasks: Sequence[Task], settings: ComputeSettings, engine: s
             future = client.submit(call_task, task.function, task.args, key=task.key, pure=False, retries=0,
                                    priority=task.priority)
             futures.setdefault(future, []).append(k)
+        finishing = threading.Event()  # set by any future as it finishes: the loop below wakes at once
+        for future in futures:
+            future.add_done_callback(lambda _: finishing.set())
         outcomes: list[Any] = [None] * len(tasks)
         pending = set(futures)
         progress, handle = _progress(console, f"{title} ({_engine_name(engine, client)})", len(tasks))
         with progress:
             while pending:
+                finishing.clear()
                 finished = {future for future in pending if future.done()}
                 if not finished:
-                    time.sleep(POLL_S)
+                    finishing.wait(POLL_S)
+                    finished = {future for future in pending if future.done()}
                 pending -= finished
                 for future in finished:
                     for k in futures[future]:

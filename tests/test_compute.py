@@ -5,7 +5,7 @@ A real Dask cluster — ``dask scheduler`` and two ``dask worker`` processes on 
 serial run's byte for byte, except the wall-clock ``seconds`` of each solve (the one number the README says
 changes between two runs), and stay so when one worker is killed (SIGKILL, with its nanny) in the middle of a
 task. The cache must give back exactly what was solved, entries must appear only whole, and a second build must be
-served from it.
+served from it, without starting an engine or importing the solver.
 """
 
 from __future__ import annotations
@@ -170,6 +170,40 @@ def test_cache_entries_appear_whole(solved, tmp_path, monkeypatch):
     monkeypatch.undo()
     assert cache.put(key, result, spec) and cache.get(key).area == result.area
     assert cache.clear() == 1 and cache.get(key) is None
+
+
+
+NOT_FOR_A_CACHED_RUN = ("distributed", "dask", "scipy", "triangle", "solver.solve", "solver.shapes", "matplotlib",
+                        "trimesh", "build123d", "OCP")
+"""What a run served entirely from the cache must not import: the engine, SciPy and the solver, the CAD stack
+(it reads the entries and writes the files; how fast: ``python -m bench compute``)."""
+_CACHED_RUN = """
+import sys
+import liquifab.result_cache as rc
+rc.code_fingerprint = lambda: "test"  # the key the test stored under (other work may be editing the solver)
+from liquifab.cli import run_build
+code = run_build(__import__("pathlib").Path(sys.argv[1]), __import__("pathlib").Path(sys.argv[2]), ["solve"], False)
+print("loaded:", ",".join(sorted(m for m in sys.argv[3].split(",") if m in sys.modules)), "exit:", code)
+"""
+
+
+def test_a_cached_run_starts_no_engine_and_imports_no_solver(solved, tmp_path, monkeypatch):
+    import liquifab.result_cache as rc
+
+    spec, result = solved
+    monkeypatch.setattr(rc, "code_fingerprint", lambda: "test")
+    ResultCache(tmp_path / "cache").put(solve_key(spec, COARSE), result, spec)
+    project = tmp_path / "brick.toml"
+    project.write_text('[brick]\nsize = 80.0\nvolume = 60000.0\n[[brick.rings]]\nface = "all"\nr_in = 20.0\n'
+                       'r_out = 25.0\n[solver]\nedge_length_mm = 8.0\ntolerance = 0.01\n')
+    env = {**os.environ, "LIQUIFAB_CACHE": str(tmp_path / "cache"), "LIQUIFAB_SCHEDULER": "local",
+           "PYTHONPATH": str(ROOT), "COLUMNS": "400"}
+    done = subprocess.run([sys.executable, "-c", _CACHED_RUN, str(project), str(tmp_path / "out"),
+                           ",".join(NOT_FOR_A_CACHED_RUN)], env=env, capture_output=True, text=True, timeout=120)
+    assert "1 from the cache" in done.stdout and "0 to compute" in done.stdout, done.stdout + done.stderr
+    assert done.stdout.rstrip().splitlines()[-1] == "loaded:  exit: 0", done.stdout + done.stderr
+    written = json.loads((tmp_path / "out" / "solution.json").read_text())
+    assert written["area_mm2"] == result.area and written["seconds"] == round(result.seconds, 3)
 
 
 def test_settings_and_errors(monkeypatch):
