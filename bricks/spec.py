@@ -15,6 +15,7 @@ to spare; rings on one face apart by at least ``edge_margin``; a volume for the 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Annotated, Literal
@@ -225,17 +226,28 @@ class BrickSpec(BaseModel):
         ``spec.rotated(rotation) == canonical``, and every rotated copy of ``spec`` has the same canonical
         form, so bricks equal up to rotation can be solved once.
         """
-        best: tuple | None = None
-        # identity first: a brick that is already canonical keeps its own frame (and its solution's vertices)
-        for rotation in (IDENTITY, *ROTATIONS):
-            candidate = self.rotated(rotation)
-            key = tuple(r.sort_key() for r in candidate.rings)
-            if best is None or key < best[0]:
-                best = (key, candidate, rotation)
-        assert best is not None
-        return best[1], best[2]
+        return _canonical(self)
 
     @property
     def faces_with_rings(self) -> tuple[Face, ...]:
         """Faces carrying at least one ring, in the order ``+x -x +y -y +z -z``."""
         return tuple(f for f in Face if self.rings_on(f))
+
+
+CANONICAL_MEMO = 4096
+"""Canonical forms remembered (equal specs share one): a cache lookup, a plan and a sweep ask for the same brick's
+form many times, and each costs 25 rotations (~8 ms)."""
+
+
+@functools.lru_cache(maxsize=CANONICAL_MEMO)
+def _canonical(spec: BrickSpec) -> tuple[BrickSpec, CubeRotation]:
+    best: tuple | None = None
+    # identity first: a brick that is already canonical keeps its own frame (and its solution's vertices)
+    for rotation in (IDENTITY, *ROTATIONS):
+        candidate = spec.rotated(rotation)
+        key = tuple(r.sort_key() for r in candidate.rings)
+        if best is None or key < best[0]:
+            best = (key, candidate, rotation)
+    if best is None:
+        raise AssertionError("no rotation tried")
+    return best[1], best[2]

@@ -53,6 +53,10 @@ ARRAY_FIELDS = ("vertices", "faces", "face_labels", "vertex_mean_curvature", "ve
 """SolveResult fields held by ``solution.ply`` (doubles, int32 indices, uint8 labels: exact for these meshes)."""
 
 
+BYTES_FILE = "data.bin"
+"""The file of an entry holding bytes (:meth:`ResultCache.put_bytes`)."""
+
+
 class CacheError(LiquifabError):
     """The cache folder cannot be used (not a folder, not writable)."""
 
@@ -94,14 +98,31 @@ def code_fingerprint() -> str:
     return digest.hexdigest()
 
 
+@functools.cache
+def library_versions() -> tuple[str, str]:
+    """The installed numpy and scipy versions, from their metadata: a key is computed before anything is solved,
+    and importing SciPy only to read its version cost a run served from the cache ~0.3 s.
+
+        >>> library_versions()                       # doctest: +SKIP
+        ('2.2.1', '1.15.1')
+    """
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("numpy"), version("scipy")
+    except PackageNotFoundError:  # installed without metadata (a vendored copy): ask the modules themselves
+        import scipy
+
+        return np.__version__, scipy.__version__
+
+
 def json_key(kind: str, **parts: Any) -> str:
     """The content address of ``parts`` (JSON-able) for ``kind``, with the version, code and library versions."""
-    import scipy
-
     from liquifab import __version__
 
+    numpy_version, scipy_version = library_versions()
     payload = {"kind": kind, "layout": LAYOUT, "liquifab": __version__, "code": code_fingerprint(),
-               "numpy": np.__version__, "scipy": scipy.__version__, **parts}
+               "numpy": numpy_version, "scipy": scipy_version, **parts}
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=True)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
@@ -171,6 +192,28 @@ class ResultCache:
         except (OSError, ValueError):
             return None
         return meta.get("value") if meta.get("type") == "json" else None
+
+    def get_bytes(self, key: str) -> bytes | None:
+        """The bytes stored with :meth:`put_bytes` (a rendered file), or None."""
+        entry = self._entry(key)
+        try:
+            meta = json.loads((entry / "result.json").read_text(encoding="utf-8"))
+            return (entry / BYTES_FILE).read_bytes() if meta.get("type") == "bytes" else None
+        except (OSError, ValueError):
+            return None
+
+    def put_bytes(self, key: str, data: bytes) -> bool:
+        """Store the bytes of a rendered file (atomically), e.g. a plot whose inputs ``key`` addresses.
+
+            >>> cache.put_bytes(key, png); cache.get_bytes(key) == png        # doctest: +SKIP
+            True
+        """
+        def fill(folder: Path) -> None:
+            (folder / BYTES_FILE).write_bytes(data)
+            (folder / "result.json").write_text(json.dumps({"type": "bytes", "bytes": len(data)}) + "\n",
+                                                encoding="utf-8")
+
+        return self._commit(key, fill)
 
     def put(self, key: str, result, spec=None) -> bool:
         """Store a SolveResult (atomically). Anything else (a stand-in result of a test) is not stored: False."""

@@ -76,6 +76,29 @@ def test_sweep_outputs_with_fake_solves(monkeypatch, tmp_path):
     assert S.run_sweep(SPEC, None, "radius", [25.0]).marks == {}
 
 
+def test_the_plot_is_served_from_the_cache_only_for_the_same_rows_and_marks(tmp_path, monkeypatch):
+    """A second write of the same sweep takes ``sweep.png``'s bytes from the cache without drawing; other marks (or
+    rows) are drawn again."""
+    from liquifab.report import render
+    from liquifab.result_cache import ResultCache
+
+    rows = tuple({"parameter": "volume", "value": v, "converged": True, "reason": "", "volume_mm3": v,
+                  "mean_curvature_per_mm": (v - 60000.0) * 1e-7, "thickness_min_mm": v / 20000.0,
+                  "thickness_max_mm": v / 10000.0, "thickness_mean_mm": v / 15000.0} for v in (50000.0, 70000.0))
+    result = S.SweepResult(parameter="volume", rows=rows, marks={"closing volume": 47000.0})
+    cache = ResultCache(tmp_path / "cache")
+    drawn = []
+    real = render.sweep_plots
+    monkeypatch.setattr(render, "sweep_plots", lambda *a, **k: drawn.append(1) or real(*a, **k))
+    first = S.write_sweep(tmp_path / "a", result, cache=cache)[2].read_bytes()
+    second = S.write_sweep(tmp_path / "b", result, cache=cache)[2].read_bytes()
+    assert drawn == [1] and second == first and first.startswith(b"\x89PNG")
+    other = S.SweepResult(parameter="volume", rows=rows, marks={"closing volume": 48000.0})
+    third = S.write_sweep(tmp_path / "c", other, cache=cache)[2].read_bytes()
+    assert drawn == [1, 1] and third != first
+    assert S.write_sweep(tmp_path / "d", result)[2].read_bytes() == first and drawn == [1, 1, 1]  # no cache: drawn
+
+
 def test_cli_sweep_errors(tmp_path):
     project = tmp_path / "p.toml"
     project.write_text('[brick]\nsize = 80.0\nvolume = 60000.0\n[[brick.rings]]\nface = "all"\nr_in = 20.0\nr_out = 25.0\n')

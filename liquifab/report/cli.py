@@ -19,6 +19,7 @@ def _sweep(file: Path, output: Path, volume: str | None, radius: str | None, bri
     from liquifab.output import staged_output
     from liquifab.project import load_project
     from liquifab.report.sweep import parse_range, run_sweep, write_sweep
+    from liquifab.result_cache import open_cache
 
     if (volume is None) == (radius is None):
         raise LiquifabError("sweep: give exactly one of --volume START:STOP:N or --radius START:STOP:N")
@@ -41,10 +42,11 @@ def _sweep(file: Path, output: Path, volume: str | None, radius: str | None, bri
             console.print(f"[bold]{parameter} {k + 1}/{len(values)}[/bold] {value:g}: "
                           f"{'ok' if row['converged'] else 'no solution'}: {row.get('reason', '')}", highlight=False)
 
+    compute = resolve_settings(project.compute, scheduler)
     result = run_sweep(chosen.spec, project.solver, parameter, values, progress=progress, marks=marks,
-                       compute=resolve_settings(project.compute, scheduler), console=console)
+                       compute=compute, console=console)
     with staged_output(output) as staging:
-        paths = write_sweep(staging, result, source=str(file))
+        paths = write_sweep(staging, result, source=str(file), cache=open_cache(compute.cache))
     table = Table(title=f"sweep over {parameter}: wrote {', '.join(p.name for p in paths)} to {output}",
                   title_justify="left")
     for column in (parameter, "solved", "H 1/mm", "wall min–max mm"):

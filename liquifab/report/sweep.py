@@ -227,16 +227,47 @@ def csv_text(result: SweepResult) -> str:
     return buffer.getvalue()
 
 
-def write_sweep(directory: Path, result: SweepResult, *, source: str = "") -> list[Path]:
-    """``sweep.csv`` (one row per value), ``sweep.json`` (rows and marks) and ``sweep.png`` (plots)."""
-    from liquifab.report import render
+def write_sweep(directory: Path, result: SweepResult, *, source: str = "", cache=None) -> list[Path]:
+    """``sweep.csv`` (one row per value), ``sweep.json`` (rows and marks) and ``sweep.png`` (plots). With ``cache``
+    (a :class:`liquifab.result_cache.ResultCache`) the plot's bytes are served from it when the same rows and marks
+    were drawn before by the same plotting code (drawing it is most of a sweep answered from the cache).
 
+        >>> write_sweep(Path("out/sweep"), result, cache=open_cache(None))      # doctest: +SKIP
+    """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     paths = [directory / "sweep.csv", directory / "sweep.json", directory / "sweep.png"]
     paths[0].write_text(csv_text(result), encoding="utf-8")
     paths[1].write_text(json.dumps({"source": source, "parameter": result.parameter, "marks": result.marks,
                                     "rows": list(result.rows)}, indent=2) + "\n", encoding="utf-8")
+    key = _plot_key(result) if cache is not None else None
+    png = cache.get_bytes(key) if cache is not None else None
+    if png is not None:
+        paths[2].write_bytes(png)
+        return paths
+    from liquifab.report import render
+
     render.sweep_plots(list(result.rows), paths[2], parameter="value", label=LABELS[result.parameter],
                        marks={k: v for k, v in result.marks.items()})
+    if cache is not None:
+        cache.put_bytes(key, paths[2].read_bytes())
     return paths
+
+
+PLOT_SOURCES = ("render.py", "sweep.py")
+"""The modules whose code decides ``sweep.png``'s pixels (with matplotlib's version): part of the plot's cache key,
+so an edited plot is never served from an old entry."""
+
+
+def _plot_key(result: SweepResult) -> str:
+    """The content address of ``sweep.png``: its rows, marks and label, the plotting code and matplotlib's version
+    (read from its metadata: importing matplotlib is what the cache saves)."""
+    import hashlib
+    from importlib.metadata import version
+
+    from liquifab.result_cache import json_key
+
+    here = Path(__file__).resolve().parent
+    code = hashlib.sha256(b"".join((here / name).read_bytes() for name in PLOT_SOURCES)).hexdigest()
+    return json_key("sweep-plot", rows=list(result.rows), marks=dict(result.marks), label=LABELS[result.parameter],
+                    plot_code=code, matplotlib=version("matplotlib"))
