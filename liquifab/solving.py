@@ -20,9 +20,11 @@ import numpy as np
 from bricks import BrickSpec
 from bricks.errors import LiquifabError
 from bricks.rotations import IDENTITY, MIRRORS, ROTATIONS, CubeRotation
-from solver import INNER, OUTER, SolveResult, SolverSettings, geometry, shapes
+from solver import INNER, OUTER, SolveResult, SolverSettings
 from solver.io import ply_bytes, stl_bytes
-from solver.solve import closing_volume, continue_radii, solve, uniform_volume
+
+# solver.shapes, solver.geometry and solver.solve (SciPy, triangle: ~0.5 s) are imported by the functions that
+# solve: a run served from the result cache only reads and writes solutions (solution_summary, write_solution).
 
 
 class SolveError(LiquifabError):
@@ -58,9 +60,13 @@ def brick_levels(spec: BrickSpec, settings: SolverSettings) -> int:
 
 
 def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volume: float | None = None,
-                  inset_fraction: float = shapes.INSET_FRACTION):
+                  inset_fraction: float | None = None):
     """The coarse starting problem for a brick (shell or sheet model) at ``volume`` (None: free); the inset box
-    at ``inset_fraction`` (``solver.shapes.box_rings``; :func:`start_problems` uses thinner ones)."""
+    at ``inset_fraction`` (``solver.shapes.box_rings``; None: ``shapes.INSET_FRACTION``; :func:`start_problems`
+    uses thinner ones)."""
+    from solver import shapes
+
+    inset_fraction = shapes.INSET_FRACTION if inset_fraction is None else inset_fraction
     settings = settings or SolverSettings()
     rings = []
     for ring in spec.ring_geometries():
@@ -76,6 +82,8 @@ def brick_problem(spec: BrickSpec, settings: SolverSettings | None = None, volum
 def start_problems(spec: BrickSpec, settings: SolverSettings, volume: float | None) -> tuple:
     """The further first-level starts of a brick (``solver.solve.solve(..., starts=...)``): its box start with
     the thinner insets of ``solver.shapes.THIN_INSET_FRACTIONS``, at ``volume``."""
+    from solver import shapes
+
     return tuple(brick_problem(spec, settings, volume=volume, inset_fraction=f) for f in shapes.THIN_INSET_FRACTIONS)
 
 
@@ -88,8 +96,8 @@ def _ring_margin(spec: BrickSpec) -> float:
 CLOSING_RTOL = 1e-3
 """Bracket of the closing volume for ``volume = "closing"`` / ``"uniform"`` (``solver.solve.closing_volume``)."""
 CLOSING_HINT_RTOL = 1e-2
-"""... and for the closing volume a refusal names ("about … mm³"): three bisection solves fewer (~1 s of a
-refusal), and the number is a hint about a coarse mesh, not a result."""
+"""... and for the closing volume a refusal names ("about … mm³", ``solver.solve.closing_volume_estimate``): the
+number is a hint about a coarse mesh, not a result."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +112,8 @@ class NamedVolumes:
 
 def search_start_volume(spec: BrickSpec, problem) -> float:
     """Where the named-volume searches start: the shell comfortably closed but far from the box start."""
+    from solver import geometry
+
     return min(geometry.volume(problem.vertices, problem.faces), SEARCH_START_FRACTION * spec.size**3)
 
 
@@ -116,6 +126,8 @@ def named_volumes(spec: BrickSpec, settings: SolverSettings | None = None, *, un
         >>> found = named_volumes(spec, uniform=False)      # doctest: +SKIP
         >>> round(found.closing)                            # doctest: +SKIP
     """
+    from solver.solve import closing_volume, uniform_volume
+
     problem = brick_problem(spec, settings)
     closing, state = closing_volume(problem, start_volume=search_start_volume(spec, problem), progress=progress,
                                     relative_tolerance=closing_rtol)
@@ -211,6 +223,8 @@ def _widened(spec: BrickSpec) -> tuple[BrickSpec, float] | None:
 def _continued_start(spec: BrickSpec, settings: SolverSettings, problem, target, should_stop):
     """The first-level start found by continuation in the ring radii from widened rings: ``(problem, note)``,
     the problem None when the continuation failed (the note says where)."""
+    from solver.solve import continue_radii
+
     widened = _widened(spec)
     if widened is None:
         return None, "no radius continuation (wider rings do not fit the faces)"
@@ -227,6 +241,8 @@ def _continued_start(spec: BrickSpec, settings: SolverSettings, problem, target,
 def _solve_canonical(spec: BrickSpec, settings: SolverSettings, progress, should_stop) -> SolveResult:
     """:func:`solve_brick` in the brick's own frame; a first level that fails at the brick's own rings (not
     by crossing walls) is tried once more from the equilibrium of :func:`_continued_start`."""
+    from solver.solve import solve
+
     problem = brick_problem(spec, settings)
     target, named, problem = _named_target(spec, settings, problem, progress)
     levels = brick_levels(spec, settings)
@@ -254,8 +270,12 @@ def _solve_canonical(spec: BrickSpec, settings: SolverSettings, progress, should
 def _closing_hint(spec: BrickSpec, settings: SolverSettings, target: float) -> str:
     """What a refusal says about the closing volume: computed on the coarse mesh, and compared with
     ``target`` (below it, or not: then no start found the shell that exists)."""
-    try:
-        closing = named_volumes(spec, settings, uniform=False, closing_rtol=CLOSING_HINT_RTOL).closing
+    from solver.solve import closing_volume_estimate
+
+    problem = brick_problem(spec, settings)
+    try:  # the secant search (4 coarse solves for six 20/25 rings, not closing_volume's 9): the message says "about"
+        closing = closing_volume_estimate(problem, start_volume=search_start_volume(spec, problem),
+                                          relative_tolerance=CLOSING_HINT_RTOL)
     except ValueError:
         return "; no closing volume found on the coarse mesh either"
     if target < closing:

@@ -70,14 +70,15 @@ class _Mesh:
     """Mutable lists for incremental edits; faces may be tombstoned (None) and compacted at the end."""
 
     def __init__(self, problem: Problem):
-        self.V: list[tuple[float, float, float]] = [tuple(v) for v in np.asarray(problem.vertices, float).tolist()]
-        self.F = [list(map(int, f)) for f in problem.faces]
-        self.label = [int(x) for x in problem.face_labels]
-        self.fixed = [bool(x) for x in problem.fixed]
-        self.circle = [int(x) for x in problem.vertex_circle]
-        self.angle = [float(x) for x in problem.vertex_angle]
-        self.plane = [int(x) for x in problem.vertex_plane]
-        self.free_label = {int(k): v > 0 for k, v in zip(problem.face_labels, problem.tension)}
+        # plain Python values through ``tolist`` (the same numbers as converting element by element, many times faster)
+        self.V: list[tuple[float, float, float]] = list(map(tuple, np.asarray(problem.vertices, float).tolist()))
+        self.F = np.asarray(problem.faces, np.int64).tolist()
+        self.label = np.asarray(problem.face_labels, np.int64).tolist()
+        self.fixed = np.asarray(problem.fixed, bool).tolist()
+        self.circle = np.asarray(problem.vertex_circle, np.int64).tolist()
+        self.angle = np.asarray(problem.vertex_angle, float).tolist()
+        self.plane = np.asarray(problem.vertex_plane, np.int64).tolist()
+        self.free_label = {k: v > 0 for k, v in zip(self.label, np.asarray(problem.tension, float).tolist())}
         self.circles = problem.circles
         self.vf: list[set[int]] = [set() for _ in self.V]
         self.clock = 0  # edits so far; version[v]: the clock at the last edit touching v (its place or faces)
@@ -248,7 +249,8 @@ def _dot(p: Point, q: Point) -> float:
 
 
 def _distance(p: Point, q: Point) -> float:
-    return math.sqrt(_dot(_sub(p, q), _sub(p, q)))
+    dx, dy, dz = p[0] - q[0], p[1] - q[1], p[2] - q[2]  # _dot(_sub(p, q), _sub(p, q)) spelled out (same rounding)
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 def _midpoint(p: Point, q: Point) -> Point:
@@ -263,14 +265,20 @@ def _face_normal(x: Sequence[Point]) -> Point:
 
 
 def _min_angle(x: Sequence[Point]) -> float:
-    best = math.pi
-    for k in range(3):
-        u, w = _sub(x[(k + 1) % 3], x[k]), _sub(x[(k + 2) % 3], x[k])
-        nu, nw = math.sqrt(_dot(u, u)), math.sqrt(_dot(w, w))
-        if nu == 0 or nw == 0:
-            return 0.0
-        best = min(best, math.acos(max(-1.0, min(1.0, _dot(u, w) / (nu * nw)))))
-    return best
+    """The smallest angle (radians) of a triangle of three points; 0 when an edge has zero length. In plain floats
+    with each edge vector formed once (``p - q`` is exactly ``-(q - p)``, so the angle at every corner rounds as
+    when each corner forms its own two edges)."""
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = x
+    ax, ay, az = x1 - x0, y1 - y0, z1 - z0
+    bx, by, bz = x2 - x0, y2 - y0, z2 - z0
+    cx, cy, cz = x2 - x1, y2 - y1, z2 - z1
+    la, lb, lc = (math.sqrt(ax * ax + ay * ay + az * az), math.sqrt(bx * bx + by * by + bz * bz),
+                  math.sqrt(cx * cx + cy * cy + cz * cz))
+    if la == 0 or lb == 0 or lc == 0:
+        return 0.0
+    cosines = ((ax * bx + ay * by + az * bz) / (la * lb), -(cx * ax + cy * ay + cz * az) / (lc * la),
+               (bx * cx + by * cy + bz * cz) / (lb * lc))
+    return min(math.pi, *(math.acos(max(-1.0, min(1.0, c))) for c in cosines))
 
 
 def _try_collapse(m: _Mesh, a: int, b: int, target: float, max_length: float) -> bool:
@@ -306,20 +314,21 @@ def _try_collapse(m: _Mesh, a: int, b: int, target: float, max_length: float) ->
     for c in apexes:
         if len(m.vf[c]) < MIN_APEX_FACES:
             return False
-    # no flipped or crushed faces, no edge longer than the split threshold
-    changed = (m.vf[a] | m.vf[b]) - set(faces)
-    for f in changed:
+    # no edge longer than the split threshold, no flipped or crushed faces: every changed face must pass every test,
+    # so the cheap length test runs over all of them first (it refuses most of the collapses that are refused)
+    changed = [(f, [x if v in (a, b) else m.V[v] for v in m.F[f]]) for f in (m.vf[a] | m.vf[b]) - set(faces)]
+    for _, new in changed:
+        if any(_distance(new[k], new[(k + 1) % 3]) > max_length for k in range(3)):
+            return False
+    for f, new in changed:
         old = [m.V[v] for v in m.F[f]]
-        new = [x if v in (a, b) else m.V[v] for v in m.F[f]]
         n0, n1 = _face_normal(old), _face_normal(new)
         l0, l1 = math.sqrt(_dot(n0, n0)), math.sqrt(_dot(n1, n1))
         if l1 <= COLLAPSE_MIN_AREA * target * target or _dot(n0, n1) < COLLAPSE_MAX_TURN_COS * l0 * l1:
             return False
-        if _min_angle(new) < math.radians(COLLAPSE_MIN_ANGLE_DEG) and _min_angle(new) < _min_angle(old):
+        new_angle = _min_angle(new)
+        if new_angle < math.radians(COLLAPSE_MIN_ANGLE_DEG) and new_angle < _min_angle(old):
             return False
-        for k in range(3):
-            if _distance(new[k], new[(k + 1) % 3]) > max_length:
-                return False
     for f in faces:
         m.remove_face(f)
     for f in list(m.vf[gone]):
@@ -441,14 +450,16 @@ def _quality_check(problem: Problem, target: float, angle_floor: float, spread: 
 
 
 def solve_level_adaptive(problem: Problem, *, target: float | None = None, max_remeshes: int = MAX_REMESHES,
-                         angle_deg: float = REMESH_ANGLE_DEG, spread: float = REMESH_SPREAD, **kwargs):
+                         angle_deg: float = REMESH_ANGLE_DEG, spread: float = REMESH_SPREAD,
+                         pinch_angle_deg: float | None = None, **kwargs):
     """:func:`solver.newton.solve_level` with remeshing to ``target`` (default: the starting mean free edge)
     whenever the mesh degenerates or gets stretched, then the level continues on the new mesh.
 
     Returns ``(problem, level)``: the (possibly remeshed) problem at the level's final vertices, and a
     LevelResult whose iterations, history and seconds cover every attempt. A surface that really pinches
     off keeps degenerating; after ``max_remeshes`` remeshes the level is reported as not converged with
-    the last reason."""
+    the last reason. Once no remesh is left, a smallest free angle below ``pinch_angle_deg`` (when given, and
+    above ``min_angle_deg``) already counts as degenerated (see ``solver.solve.PINCH_ANGLE_DEG``)."""
     from solver.newton import REMESH_REASON, LevelResult, solve_level
 
     target = target or free_edge_length(problem)
@@ -466,7 +477,8 @@ def solve_level_adaptive(problem: Problem, *, target: float | None = None, max_r
             if callback is not None:
                 callback(record)
 
-        level = solve_level(problem, callback=report, remesh_check=check, min_angle_deg=min_angle_deg, **kwargs)
+        floor = min_angle_deg if check is not None or pinch_angle_deg is None else max(min_angle_deg, pinch_angle_deg)
+        level = solve_level(problem, callback=report, remesh_check=check, min_angle_deg=floor, **kwargs)
         iterations += level.iterations
         seconds += level.seconds
         problem = replace(problem, vertices=level.vertices, faces=level.faces)

@@ -15,7 +15,7 @@ along ∇V, so accepted steps never increase the area at the target volume.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -287,6 +287,7 @@ class _LevelState:
     pattern_faces: np.ndarray | None = None
     pattern_movable: np.ndarray | None = None
     factoriser: _Factoriser | None = None
+    flip_cache: dict = field(default_factory=dict)  # solver.remesh.equiangulate's connectivity of the faces F
 
 
 @dataclass(frozen=True)
@@ -316,8 +317,9 @@ def _smooth(state: _LevelState, w: np.ndarray, flips: bool, edge: float, smoothi
     stops averaging once it is below ``smoothing_tolerance`` or the budget is spent."""
     flipped = 0
     if flips:
-        state.F, flipped = equiangulate(state.V, state.F, state.problem.face_labels, w)
-    if flipped:
+        flipped_faces, flipped = equiangulate(state.V, state.F, state.problem.face_labels, w, cache=state.flip_cache)
+    if flipped:  # (no flip: the faces stay the same object, so the stiffness pattern and its factorisation are kept)
+        state.F = flipped_faces
         state.problem = replace(state.problem, faces=state.F)
         state.free_faces = state.F[w > 0]
     if flipped or state.adjacency is None:

@@ -67,30 +67,44 @@ def _flip_pass(V: np.ndarray, F: np.ndarray, E: np.ndarray, owner: np.ndarray, c
     return flips
 
 
+def _interior_edges(F: np.ndarray, labels: np.ndarray, tension: np.ndarray):
+    """``(E, owner, corner, ids)`` of :func:`equiangulate`: the unique edges, the two faces and their corners
+    opposite each edge, and the edges inside one free surface (the flip candidates); connectivity only."""
+    E, FE, count = edge_faces(F)
+    owner = np.full((len(E), 2), -1)
+    corner = np.full((len(E), 2), -1)
+    for k in range(3):
+        edges = FE[:, k]
+        first = owner[edges, 0] < 0
+        faces = np.arange(len(F))
+        owner[edges[first], 0], corner[edges[first], 0] = faces[first], k
+        second = ~first
+        owner[edges[second], 1], corner[edges[second], 1] = faces[second], k
+    interior = (count == 2) & (owner[:, 1] >= 0)
+    interior &= labels[np.maximum(owner[:, 0], 0)] == labels[np.maximum(owner[:, 1], 0)]
+    interior &= tension[np.maximum(owner[:, 0], 0)] > 0
+    return E, owner, corner, np.flatnonzero(interior)
+
+
 def equiangulate(V: np.ndarray, F: np.ndarray, labels: np.ndarray, tension: np.ndarray, *,
-                 passes: int = EQUIANGULATE_PASSES, fold_cos: float = FOLD_COS) -> tuple[np.ndarray, int]:
+                 passes: int = EQUIANGULATE_PASSES, fold_cos: float = FOLD_COS,
+                 cache: dict | None = None) -> tuple[np.ndarray, int]:
     """Flip interior edges of free faces whose opposite angles sum beyond π. Returns (faces, flips)::
 
         >>> F, flips = equiangulate(V, F, problem.face_labels, problem.tension)     # doctest: +SKIP
-    """
+
+    ``cache`` (a dict the caller keeps, with the same ``labels`` and ``tension`` every call) holds the connectivity
+    of the last ``F`` given: called again with that same array object (no flip since), the first pass reuses it
+    instead of rebuilding the edge table (the same numbers; only the vertices moved)."""
+    topology = cache.get("topology") if cache is not None and cache.get("faces") is F else None
+    if topology is None:
+        topology = _interior_edges(F, labels, tension)
+        if cache is not None:
+            cache["faces"], cache["topology"] = F, topology
     F = F.copy()
     total = 0
     for _ in range(passes):
-        E, FE, count = edge_faces(F)
-        # the two faces and their corners opposite each interior edge
-        owner = np.full((len(E), 2), -1)
-        corner = np.full((len(E), 2), -1)
-        for k in range(3):
-            edges = FE[:, k]
-            first = owner[edges, 0] < 0
-            faces = np.arange(len(F))
-            owner[edges[first], 0], corner[edges[first], 0] = faces[first], k
-            second = ~first
-            owner[edges[second], 1], corner[edges[second], 1] = faces[second], k
-        interior = (count == 2) & (owner[:, 1] >= 0)
-        interior &= labels[np.maximum(owner[:, 0], 0)] == labels[np.maximum(owner[:, 1], 0)]
-        interior &= tension[np.maximum(owner[:, 0], 0)] > 0
-        ids = np.flatnonzero(interior)
+        E, owner, corner, ids = topology if total == 0 else _interior_edges(F, labels, tension)
         if len(ids) == 0:
             break
         a0 = _opposite_angles(V, F, owner[ids, 0], corner[ids, 0])

@@ -168,6 +168,18 @@ ALTERNATIVE_START_REMESHES = 1
 brick 03, six 15.25/20.25 rings), and a pinch-off refused after every start stays within seconds."""
 
 
+PINCH_ANGLE_DEG = 3.0
+"""A first-level start (and a step of :func:`continue_radii`) that may not remesh any more is reported as pinching
+off once its smallest free angle falls below this (degrees), not only below ``min_angle_deg`` (0.5): a pinch-off
+takes 10-20 more iterations to get from here to 0.5° and then says the same (measured: six 15/20 rings, every
+start and the last continuation step; 20/25 rings on four faces; campaign bricks 01, 12, 15). Measured on every
+run without remeshes left that did not pinch off (the first levels of 39 bricks: tests/test_solver_campaign.py's 20
+and those of test_brick_variety.py and test_solver_starts.py): the smallest angle such a run reached was 10.3° (the
+issue-13 brick's plain start, which converges), so 3° leaves a margin of 3.4, and the 29 bricks that converge gave
+the same first level to the last bit; with remeshes left, the remesh check (below ``solver.adapt.REMESH_ANGLE_DEG``)
+acts first as before."""
+
+
 def _try_start(start: Problem, name: str, settings: SolverSettings, report, should_stop, min_angle_deg,
                remeshes: int | None = None):
     """One way of solving the first level from one start mesh: ``(problem, level result, failure or None,
@@ -177,7 +189,7 @@ def _try_start(start: Problem, name: str, settings: SolverSettings, report, shou
         remeshes = FIRST_LEVEL_REMESHES if name == "remeshed" else 0
     current, level_result = solve_level_adaptive(start, max_iterations=settings.max_iterations, callback=report,
                                                  should_stop=should_stop, min_angle_deg=min_angle_deg,
-                                                 flips=True, max_remeshes=remeshes)
+                                                 flips=True, max_remeshes=remeshes, pinch_angle_deg=PINCH_ANGLE_DEG)
     if not level_result.converged:
         return current, level_result, level_result.reason, None, None
     crossing = _walls_cross(current, current.vertices)
@@ -198,6 +210,15 @@ wall; the wall of a coarse level is off by O(edge²)."""
 Starts = Sequence[Problem] | Callable[[], Sequence[Problem]]
 """Further first-level start meshes, or a function giving them (called only when the first start fails, so a
 solve whose first start converges never builds them)."""
+
+
+def _never_remeshed(level_result: LevelResult) -> bool:
+    """Whether a :func:`solver.adapt.solve_level_adaptive` run ended without remeshing (every history record counts
+    the remeshes so far). Such a run of the ``remeshed`` start is, iteration for iteration, the ``plain`` start: the
+    two differ only in the remesh check, which never fired (it has no other effect), so the plain way's outcome is
+    already known. Measured: six 20/25 rings at 5 ml cross their walls by 2.97 mm both ways in 37 iterations each
+    (2 s of a refusal)."""
+    return not level_result.history or not level_result.history[-1].get("remeshes", 0)
 
 
 def _start_plan(start: Problem, alternatives: Starts, skip_alternatives: Callable[[], bool]):
@@ -233,12 +254,18 @@ def _solve_first_level(start: Problem, settings: SolverSettings, report: Callabl
     def crossed_deeply() -> bool:  # the first start crossed deeply every way: the volume, not the start, decides
         return len(crossings) == len(FIRST_LEVEL_STARTS) and max(crossings) < deep
 
+    unremeshed = None  # the remeshed way's failed outcome when it never remeshed: the plain way's too
     for mesh, way, name in _start_plan(start, alternatives, crossed_deeply):
-        current, level_result, failure, stable, crossing = _try_start(
-            mesh, way, settings, report, should_stop, min_angle_deg,
-            None if mesh is start else ALTERNATIVE_START_REMESHES)
-        seconds += level_result.seconds
-        iterations += level_result.iterations
+        if name == "plain" and unremeshed is not None:
+            outcome = unremeshed  # the same computation (see _never_remeshed): not run twice
+        else:
+            outcome = _try_start(mesh, way, settings, report, should_stop, min_angle_deg,
+                                 None if mesh is start else ALTERNATIVE_START_REMESHES)
+            seconds += outcome[1].seconds
+            iterations += outcome[1].iterations
+        current, level_result, failure, stable, crossing = outcome
+        if name == "remeshed" and failure is not None and _never_remeshed(level_result):
+            unremeshed = outcome
         if crossing is not None:
             crossings.append(crossing)
             if crossing > -SHALLOW_CROSSING_EDGES * edge and (shallow is None or crossing > shallow[0]):
@@ -417,20 +444,28 @@ def _coarse_measure(problem: Problem, state, measure: str, margin: float) -> flo
     return float(np.nanmax(values) - np.nanmin(values))
 
 
-def closing_volume(problem: Problem, *, start_volume: float, progress: Progress | None = None,
-                   max_solves: int = 30, relative_tolerance: float = 1e-3) -> tuple[float, tuple[np.ndarray, np.ndarray]]:
-    """The smallest volume at which the shell still spans all rings: where the inner and outer surfaces
-    first touch. Continuation on the given (coarse) mesh: step the volume down until the signed minimum
-    wall thickness changes sign, then bisect. Returns (volume, (vertices, faces) at that volume)."""
+def _closing_start(problem: Problem, start_volume: float, smoothing_iterations: int | None = None):
+    """The first solve of a closing-volume search: ``(volume, level)`` at ``start_volume`` from the problem's own
+    mesh, shrunk by :data:`START_SHRINK` after each failure (at most :data:`START_ATTEMPTS`); ValueError when none
+    converges. ``smoothing_iterations`` as in :func:`solver.newton.solve_level`."""
     state = (problem.vertices, problem.faces)
     volume = start_volume
     for _ in range(START_ATTEMPTS):
-        level = continue_volume(problem, state, volume)
+        level = continue_volume(problem, state, volume, smoothing_iterations=smoothing_iterations)
         if level.converged:
             break
         volume *= START_SHRINK
     if not level.converged:
         raise ValueError(f"volume {volume:g}: no equilibrium to start the closing-volume search ({level.reason})")
+    return volume, level
+
+
+def closing_volume(problem: Problem, *, start_volume: float, progress: Progress | None = None,
+                   max_solves: int = 30, relative_tolerance: float = 1e-3) -> tuple[float, tuple[np.ndarray, np.ndarray]]:
+    """The smallest volume at which the shell still spans all rings: where the inner and outer surfaces
+    first touch. Continuation on the given (coarse) mesh: step the volume down until the signed minimum
+    wall thickness changes sign, then bisect. Returns (volume, (vertices, faces) at that volume)."""
+    volume, level = _closing_start(problem, start_volume)
     state = _state(level)
     t = _coarse_measure(problem, state, "min", 0)
     high, high_state = (volume, state) if t > 0 else (None, None)
@@ -466,6 +501,85 @@ def closing_volume(problem: Problem, *, start_volume: float, progress: Progress 
         else:
             low = middle
     return high, high_state
+
+
+ESTIMATE_SMOOTHING_ITERATIONS = 5
+"""Averaging iterations of each solve of :func:`closing_volume_estimate`: averaging until the mesh stops moving (the
+default, :data:`solver.newton.SMOOTHING_ITERATIONS`) is what makes a solve cost ~30 iterations instead of 7-13; the
+estimate needs the sign of the minimum wall, not a relaxed mesh. Measured on six 20/25 rings (80 mm, coarse mesh): at
+61.4 ml from the box start 13 iterations instead of 32, minimum wall 3.19 instead of 3.23 mm; each continued solve 7-8
+iterations instead of 27-33."""
+ESTIMATE_MAX_SHRINK = 0.5
+"""A secant step of :func:`closing_volume_estimate` before the closing volume is bracketed lowers the volume by at
+most this factor (the minimum wall is nearly linear in the volume, but a continued solve should start near its
+answer)."""
+
+
+ESTIMATE_NUDGE = 0.25
+"""Once :func:`closing_volume_estimate` has a bracket, it solves at the secant's zero moved by this × the tolerance
+toward the end it kept last (the side the zero was not approached from): the secant on the nearly linear minimum
+wall is accurate to far less than that, so the next solve lands on the other side of the zero and closes the
+bracket, where an unmoved secant would approach the zero from one side only."""
+
+
+def _nudged(zero: float | None, low: float, high: float, nudge: float, kept: str | None) -> float:
+    """The next volume of a bracketed :func:`closing_volume_estimate`: ``zero`` moved by ``nudge`` toward the end
+    ``kept`` last (at most half way there); the bracket's middle when ``zero`` is None or outside it.
+
+        >>> _nudged(50.0, 40.0, 60.0, 1.0, "high"), _nudged(50.0, 40.0, 60.0, 1.0, "low"), _nudged(None, 40.0, 60.0, 1.0, "low")
+        (51.0, 49.0, 50.0)
+    """
+    if zero is None or not low < zero < high:
+        return 0.5 * (low + high)
+    return min(zero + nudge, 0.5 * (zero + high)) if kept == "high" else max(zero - nudge, 0.5 * (zero + low))
+
+
+def _secant_zero(a: tuple[float, float], b: tuple[float, float]) -> float | None:
+    """Where the line through the points ``(volume, wall)`` ``a`` and ``b`` has a zero wall (None when flat).
+
+        >>> _secant_zero((60.0, 3.0), (50.0, 2.0))
+        30.0
+    """
+    (va, ta), (vb, tb) = a, b
+    return None if ta == tb else vb - tb * (va - vb) / (ta - tb)
+
+
+def closing_volume_estimate(problem: Problem, *, start_volume: float, relative_tolerance: float = 1e-2,
+                            max_solves: int = 12) -> float:
+    """The closing volume of :func:`closing_volume` to ``relative_tolerance``, for a message ("about …"): the same
+    continuation on the given (coarse) mesh and the same bracket, returning the smallest volume found whose walls
+    are apart, but each next volume is where the secant through the last two minimum walls is zero (once bracketed,
+    through the bracket's ends, :data:`ESTIMATE_NUDGE`) instead of a fixed step then bisection, and each solve
+    averages the mesh :data:`ESTIMATE_SMOOTHING_ITERATIONS` times only. Measured on six 20/25 rings (80 mm, coarse
+    mesh): 5 solves of 42 iterations in all instead of 9 of 170, 32238 against :func:`closing_volume`'s 32195 mm³
+    (each bracketed to 1 %). ValueError as there::
+
+        >>> closing_volume_estimate(brick_problem, start_volume=61440.0)        # doctest: +SKIP
+    """
+    volume, level = _closing_start(problem, start_volume, ESTIMATE_SMOOTHING_ITERATIONS)
+    high = (volume, _coarse_measure(problem, _state(level), "min", 0), _state(level))
+    if high[1] <= 0:
+        raise ValueError("closing volume: the shell is closed at every volume tried; no closing volume found")
+    previous, low, kept = None, None, None  # the point before high; the bracket's lower end; the end kept last
+    for _ in range(max_solves - 1):
+        if low is not None and high[0] - low[0] <= relative_tolerance * high[0]:
+            break
+        if low is None:
+            guess = _secant_zero(previous[:2], high[:2]) if previous is not None else None
+            guess = CLOSING_STEP * high[0] if guess is None else guess
+            guess = min(max(guess, ESTIMATE_MAX_SHRINK * high[0]), CLOSING_STEP * high[0])
+        else:
+            guess = _secant_zero(low[:2], high[:2]) if low[1] is not None else None
+            guess = _nudged(guess, low[0], high[0], ESTIMATE_NUDGE * relative_tolerance * high[0], kept)
+        level = continue_volume(problem, high[2], guess, smoothing_iterations=ESTIMATE_SMOOTHING_ITERATIONS)
+        wall = _coarse_measure(problem, _state(level), "min", 0) if level.converged else None
+        if wall is not None and wall > 0:
+            previous, high, kept = high, (guess, wall, _state(level)), "low"
+        else:
+            low, kept = (guess, wall), "high"
+    if low is None:
+        raise ValueError("closing volume: the shell is closed at every volume tried; no closing volume found")
+    return high[0]
 
 
 def uniform_volume(problem: Problem, *, closing: float, closing_state: tuple[np.ndarray, np.ndarray], margin: float,
@@ -531,7 +645,8 @@ def continue_radii(problem: Problem, radii: Sequence[float], steps: int, setting
         step = [r0 + k / steps * (r1 - r0) for r0, r1 in zip(start, radii)]
         moved, trial = solve_level_adaptive(with_circle_radii(current, step), max_iterations=settings.max_iterations,
                                             should_stop=should_stop, min_angle_deg=min_angle_deg, flips=True,
-                                            max_remeshes=0, smoothing_iterations=CONTINUATION_SMOOTHING_ITERATIONS)
+                                            max_remeshes=0, smoothing_iterations=CONTINUATION_SMOOTHING_ITERATIONS,
+                                            pinch_angle_deg=PINCH_ANGLE_DEG)
         crossing = _walls_cross(moved, moved.vertices) if trial.converged else None
         if not trial.converged or crossing is not None:
             why = trial.reason if crossing is None else _crossing_reason(problem.volume, crossing)

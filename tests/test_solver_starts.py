@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from bricks import BrickSpec, Ring
-from liquifab.solving import SolveError, brick_problem, coarse_edge, solution_summary, solve_brick
+from liquifab.solving import CLOSING_HINT_RTOL, SolveError, brick_problem, coarse_edge, solution_summary, solve_brick
 from solver import INNER, WETTED, SolverSettings, evolver, shapes, solve
-from solver.problem import check_mesh
-from solver.solve import FIRST_LEVEL_STARTS, wall_thickness
+from solver.problem import Problem, check_mesh
+from solver.solve import FIRST_LEVEL_STARTS, closing_volume, closing_volume_estimate, wall_thickness
 from solver.testing import EVOLVER_CAMPAIGN_SCHEDULE, evolver_levels
 
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
@@ -93,19 +93,49 @@ def test_a_thinner_start_finds_the_shell_the_default_start_loses():
     assert abs(result.thickness_max - thickest) <= WALL_ATOL_MM, result.thickness_max
 
 
-def test_crossing_walls_are_not_converged_in_the_solver():
-    """5 ml between six 20/25 rings (the closing volume is about 32 ml): ``solver.solve`` itself says no,
-    naming why (a 16 mm mesh: the verdict, not the accuracy, is checked)."""
+def _six_rings_box(volume: float | None, edge: float = 16.0) -> Problem:
+    """Six 20/25 rings on an 80 mm cube as a generic ``solver`` problem (16 mm edges: 538 vertices)."""
     rings = []
     for axis in range(3):
         for sign in (1, -1):
             normal, u_axis = np.zeros(3), np.zeros(3)
             normal[axis], u_axis[(axis + 1) % 3] = sign, 1.0
             rings.append(shapes.BoxRing(tuple(40.0 * normal), tuple(normal), tuple(u_axis), 20.0, 25.0))
-    result = solve(shapes.box_rings(80.0, rings, volume=5000.0, edge=16.0), COARSE, levels=1)
+    return shapes.box_rings(80.0, rings, volume=volume, edge=edge)
+
+
+def test_crossing_walls_are_not_converged_in_the_solver():
+    """5 ml between six 20/25 rings (the closing volume is about 32 ml): ``solver.solve`` itself says no,
+    naming why (a 16 mm mesh: the verdict, not the accuracy, is checked)."""
+    result = solve(_six_rings_box(5000.0), COARSE, levels=1)
     assert not result.converged
     assert result.thickness_min < 0
     assert "walls cross at V = 5000 mm³" in result.reason, result.reason
+
+
+def test_a_remeshed_start_that_never_remeshed_is_the_plain_start():
+    """What lets a refusal skip the plain start (``solver.solve._never_remeshed``): a remeshed start whose remesh
+    check never fired ran exactly the plain start's iterations, so both end on the same vertices and verdict (5 ml
+    on the 8 mm mesh of the bench's refusal; on 16 mm the remeshed start remeshes twice)."""
+    from solver.solve import _never_remeshed, _try_start
+
+    problem = _six_rings_box(5000.0, edge=8.0)
+    remeshed = _try_start(problem, "remeshed", COARSE, lambda record: None, None, 0.5)
+    plain = _try_start(problem, "plain", COARSE, lambda record: None, None, 0.5)
+    assert _never_remeshed(remeshed[1]) and remeshed[2] is not None and "walls cross" in remeshed[2]
+    assert np.array_equal(remeshed[0].vertices, plain[0].vertices) and np.array_equal(remeshed[0].faces, plain[0].faces)
+    assert (remeshed[1].iterations, remeshed[2], remeshed[4]) == (plain[1].iterations, plain[2], plain[4])
+
+
+def test_closing_volume_estimate_agrees_with_the_bisection():
+    """The closing volume a refusal names (``closing_volume_estimate``: secant steps, 5 averaging iterations per
+    solve, bracketed to 1 %) against ``closing_volume`` (fixed steps then bisection, each solve fully averaged,
+    bracketed to 0.1 %) on the same mesh: measured 37239 against 37171 mm³ (1.8e-3) on this 16 mm mesh, 32284
+    against 32164 (3.7e-3) on 8 mm; the estimate's own bracket, 1 %, is the tolerance."""
+    problem = _six_rings_box(None)
+    reference, _ = closing_volume(problem, start_volume=61440.0, relative_tolerance=1e-3)
+    estimate = closing_volume_estimate(problem, start_volume=61440.0, relative_tolerance=CLOSING_HINT_RTOL)
+    assert estimate == pytest.approx(reference, rel=CLOSING_HINT_RTOL)
 
 
 def test_refusal_below_the_closing_volume_says_why():
