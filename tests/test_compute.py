@@ -61,6 +61,9 @@ r_out = 25.0
 edge_length_mm = 8.0
 tolerance = 0.01
 """
+INTERRUPTED_EDGE_MM = 2.0
+"""Finest edge of the habitat whose solves Ctrl-C interrupts: three levels (8, 4, 2 mm), tens of seconds per solve,
+so the interrupt at 0.3 s or 1.5 s after the cluster starts finds every solve running."""
 HARDWARE = HABITAT + """
 [fixator]
 tessellation_mm = 1.0
@@ -373,7 +376,11 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
     out = tmp_path / "out"
     out.mkdir()
     (out / "old.txt").write_text("kept")
-    command = [sys.executable, "-m", "liquifab", "solve", str(project), "-o", str(out)]
+    # the interrupted runs solve on a finer mesh: the coarse habitat's three solves can all end within the 1.5 s
+    # below (they did on CI once the refusals and the client's wake-up got faster), and then nothing is interrupted
+    slow = tmp_path / "habitat-fine.toml"
+    slow.write_text(HABITAT.replace("edge_length_mm = 8.0", f"edge_length_mm = {INTERRUPTED_EDGE_MM}"))
+    command = [sys.executable, "-m", "liquifab", "solve", str(slow), "-o", str(out)]
     # Ctrl-C as a terminal sends it (to the whole process group: the workers too), once while the local cluster
     # starts and once while it solves: exit 130, one line, no traceback from a worker, the folder exactly as it was
     for wait in (0.3, 1.5):

@@ -226,8 +226,8 @@ def test_module_imports_only_numpy_stdlib_and_solver():
             roots |= {a.name.split(".")[0] for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module:
             roots.add(node.module.split(".")[0])
-    assert roots <= {"__future__", "io", "math", "os", "shutil", "subprocess", "tempfile", "time", "dataclasses",
-                     "pathlib", "numpy", "solver"}
+    assert roots <= {"__future__", "io", "math", "os", "shutil", "signal", "subprocess", "sys", "tempfile", "time",
+                     "ctypes", "dataclasses", "pathlib", "numpy", "solver"}
 
 
 LONG_SCHEDULE = dict(refine_levels=4, iterations_per_level=200)

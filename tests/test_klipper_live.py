@@ -146,6 +146,13 @@ def test_klipper_host_runs_the_program_streamed_live_over_its_pty(klippy, tmp_pa
     assert [v for t, p, v in events if p == rig.uv.klipper_pin][-1] == 0  # the UV ends off
 
 
+STOPPED = ("M112", "Shutdown")
+"""What Klippy's log says once the sender's emergency stop arrived."""
+SHUTDOWN_LOGGED_S = 10.0
+"""How long the shutdown may take to appear in Klippy's log after the sender returned (it raced ``stop()``: CI once
+read the log before the M112 had been processed)."""
+
+
 def test_klipper_refusal_over_the_pty_stops_the_run_before_the_line(klippy, tmp_path):  # noqa: F811
     rig = RigConfig.model_validate(FAST)
     gcode = _prepare(tmp_path, rig, extra_gcode="MANUAL_STEPPER STEPPER=polymer_syringe MOVE=100.5 SPEED=1\n")
@@ -153,6 +160,10 @@ def test_klipper_refusal_over_the_pty_stops_the_run_before_the_line(klippy, tmp_
     live = LiveKlippy(klippy, tmp_path)
     try:
         result = _send(live, gcode)
+        # the sender's M112 reaches Klippy after the refusal: its shutdown is logged a moment later
+        deadline = time.monotonic() + SHUTDOWN_LOGGED_S
+        while time.monotonic() < deadline and not any(w in live.log.read_text(errors="replace") for w in STOPPED):
+            time.sleep(0.05)
     finally:
         decoded = live.stop()
     log = live.log.read_text(errors="replace")
@@ -160,6 +171,6 @@ def test_klipper_refusal_over_the_pty_stops_the_run_before_the_line(klippy, tmp_
     assert "Move out of range" in result.output and f"at line {program.total}" in result.output
     journal = (tmp_path / "rig.gcode.journal").read_text().splitlines()
     assert journal[1:] == [f"ack {n}" for n in range(1, program.total)]  # the refused line is not journaled
-    assert "M112" in log or "Shutdown" in log  # the sender stopped the rig
+    assert any(word in log for word in STOPPED), log  # the sender stopped the rig
     _, steps, _, _ = mcu_events(decoded)
     assert steps["PF0"] == round(10000.0 / (math.pi / 4 * 29.0**2) * 1600)  # the refused move never stepped
