@@ -250,20 +250,44 @@ def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], star
 
     try:
         if engine == "local":
-            if start_method == FORK:  # the workers start with what the tasks need already imported
-                for name in sorted({m for task in tasks for m in (*FORK_IMPORTS, task.function.__module__, *task.imports)}):
-                    importlib.import_module(name)
-            cluster = _local_cluster(local_workers(settings, len(tasks)), start_method)
-            try:
-                return Client(cluster, set_as_default=False), cluster
-            except BaseException:
+            with _deferred_interrupt() as interrupted:
+                if start_method == FORK:  # the workers start with what the tasks need already imported
+                    for name in sorted({m for task in tasks
+                                        for m in (*FORK_IMPORTS, task.function.__module__, *task.imports)}):
+                        importlib.import_module(name)
+                cluster = _local_cluster(local_workers(settings, len(tasks)), start_method)
+                try:
+                    client = Client(cluster, set_as_default=False)
+                except BaseException:
+                    cluster.close()
+                    raise
+            if interrupted:
+                client.close()
                 cluster.close()
-                raise
+                raise KeyboardInterrupt
+            return client, cluster
         return Client(engine, timeout=CONNECT_TIMEOUT_S, set_as_default=False), None
     except (OSError, TimeoutError) as error:
         where = "start a local cluster" if engine == "local" else f"reach the Dask scheduler at {engine}"
         raise ComputeError(f"compute: cannot {where}: {error} (check --scheduler / [compute] scheduler, or use "
                            f"--scheduler serial)") from None
+
+
+@contextlib.contextmanager
+def _deferred_interrupt():
+    """A Ctrl-C inside the block is only recorded (the yielded list gets its signal number); the caller raises it
+    once the block is over. A KeyboardInterrupt raised in the middle of importing the solver stack or starting the
+    cluster was lost (the run went on and wrote its files: seen on CI and reproduced, some libraries' start-up code
+    catches everything) or ended the process by the signal itself."""
+    caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield caught
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager

@@ -394,7 +394,9 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
         time.sleep(wait)
         os.killpg(process.pid, signal.SIGINT)
         output = "".join(lines) + process.communicate(timeout=60)[0]
-        assert process.returncode == 130, output
+        # 130, or the process ended by SIGINT itself (Python does that for a KeyboardInterrupt raised while it
+        # exits; a shell reports both as 130)
+        assert process.returncode in (130, -signal.SIGINT), output
         assert "Traceback" not in output and "KeyboardInterrupt" not in output, output
         assert output.rstrip().splitlines()[-1] == "interrupted; nothing written", output
         assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
