@@ -246,11 +246,11 @@ def _run_serial(tasks: Sequence[Task], console, title: str, on_done) -> list[Any
 
 def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], start_method: str):
     """A ``(client, cluster or None)`` for the engine; ComputeError when it cannot be reached or started."""
-    from distributed import Client
-
     try:
         if engine == "local":
-            with _deferred_interrupt() as interrupted:
+            with _deferred_interrupt() as interrupted:  # Dask's own import too: a Ctrl-C inside it was lost
+                from distributed import Client
+
                 if start_method == FORK:  # the workers start with what the tasks need already imported
                     for name in sorted({m for task in tasks
                                         for m in (*FORK_IMPORTS, task.function.__module__, *task.imports)}):
@@ -266,6 +266,8 @@ def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], star
                 cluster.close()
                 raise KeyboardInterrupt
             return client, cluster
+        from distributed import Client
+
         return Client(engine, timeout=CONNECT_TIMEOUT_S, set_as_default=False), None
     except (OSError, TimeoutError) as error:
         where = "start a local cluster" if engine == "local" else f"reach the Dask scheduler at {engine}"
