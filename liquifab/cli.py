@@ -250,8 +250,31 @@ def make_app() -> typer.Typer:
 app = make_app()
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""Set to ``"1"`` by :func:`main` unless already set, before NumPy or SciPy load their BLAS (they read these once,
+as they load). The solver's work is sparse and gains nothing from BLAS threads, which spin and take cores from other
+processes: a serial solve of the reference brick took 3.9 s on one thread against 4.1 s on two (2 cores), and two
+solves at once 4.4 s on one thread each against 5.7 s with the default (measured 2026-12-16). Parallel work is the
+compute engine's: one process per core (:mod:`liquifab.compute`)."""
+
+
+def one_blas_thread(environ=None) -> None:
+    """Default every :data:`BLAS_THREAD_VARIABLES` to one thread in ``environ`` (``os.environ``); a value the user
+    set is kept.
+
+        >>> env = {"OMP_NUM_THREADS": "4"}; one_blas_thread(env); env["OMP_NUM_THREADS"], env["OPENBLAS_NUM_THREADS"]
+        ('4', '1')
+    """
+    import os
+
+    environ = os.environ if environ is None else environ
+    for name in BLAS_THREAD_VARIABLES:
+        environ.setdefault(name, "1")
+
+
 def main() -> None:
     """Console entry point (``liquifab``)."""
+    one_blas_thread()
     try:
         app(prog_name="liquifab")
     except KeyboardInterrupt:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -72,6 +73,37 @@ def test_console_script_exists():
         pytest.skip("console script not installed in this interpreter's environment")
     done = subprocess.run([script, "--version"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and done.stdout.startswith("liquifab ")
+
+
+BLAS_THREADS_AFTER_MAIN = """
+import sys
+from liquifab import cli
+sys.argv = ["liquifab", "--version"]
+try:
+    cli.main()
+except SystemExit:
+    pass
+import numpy, threadpoolctl
+print(max(pool["num_threads"] for pool in threadpoolctl.threadpool_info() if pool["user_api"] == "blas"))
+"""
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: BLAS's default is one thread already")
+def test_the_command_runs_blas_on_one_thread_unless_the_user_set_it():
+    clean = {k: v for k, v in os.environ.items() if k not in cli.BLAS_THREAD_VARIABLES}
+    ours = subprocess.run([sys.executable, "-c", BLAS_THREADS_AFTER_MAIN], capture_output=True, text=True, cwd=ROOT,
+                          env=clean, timeout=60)
+    assert ours.returncode == 0, ours.stderr
+    assert ours.stdout.split()[-1] == "1"
+    users = subprocess.run([sys.executable, "-c", BLAS_THREADS_AFTER_MAIN], capture_output=True, text=True, cwd=ROOT,
+                           env={**clean, "OPENBLAS_NUM_THREADS": "2"}, timeout=60)
+    assert users.stdout.split()[-1] == "2", users.stderr
+
+
+def test_one_blas_thread_keeps_what_the_user_set():
+    environ = {"OMP_NUM_THREADS": "4"}
+    cli.one_blas_thread(environ)
+    assert environ == {"OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 # ---------------------------------------------------------------------------------------------- in process
