@@ -198,7 +198,7 @@ def dask_setup(worker=None) -> None:
     """
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # forked with it blocked (see _quiet_start)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # started with it blocked (_start_shielded)
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # an optional speed-up: without it the workers keep their libraries' defaults
@@ -248,7 +248,7 @@ def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], star
     """A ``(client, cluster or None)`` for the engine; ComputeError when it cannot be reached or started."""
     try:
         if engine == "local":
-            with _deferred_interrupt() as interrupted:  # Dask's own import too: a Ctrl-C inside it was lost
+            with _start_shielded() as interrupted:
                 from distributed import Client
 
                 if start_method == FORK:  # the workers start with what the tasks need already imported
@@ -262,8 +262,7 @@ def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], star
                     cluster.close()
                     raise
             if interrupted:
-                client.close()
-                cluster.close()
+                _close(client, cluster)
                 raise KeyboardInterrupt
             return client, cluster
         from distributed import Client
@@ -276,60 +275,46 @@ def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], star
 
 
 @contextlib.contextmanager
-def _deferred_interrupt():
-    """A Ctrl-C inside the block is only recorded (the yielded list gets its signal number); the caller raises it
-    once the block is over. A KeyboardInterrupt raised in the middle of importing the solver stack or starting the
-    cluster was lost (the run went on and wrote its files: seen on CI and reproduced, some libraries' start-up code
-    catches everything) or ended the process by the signal itself."""
+def _start_shielded():
+    """While the local cluster starts (Dask's and the solver's imports, the worker processes, the client), a Ctrl-C
+    is only recorded: the yielded list gets its signal number, and the caller stops the cluster and raises it once
+    the block is over. SIGINT is also blocked in this thread, so the cluster's threads and its worker processes
+    (forked or spawned: both inherit the mask) start with it blocked; :func:`dask_setup` then ignores it in each
+    worker, which therefore never prints a KeyboardInterrupt traceback for a Ctrl-C meant for this process.
+
+    Why not let the KeyboardInterrupt fly: raised in the middle of those imports and start-up code it was lost (some
+    of it catches everything: the run went on and wrote its files; seen on CI and reproduced under load) or ended the
+    process by the signal itself. Blocking alone is not enough: the kernel hands a process-wide SIGINT to any
+    thread that has it unblocked (Dask's event-loop thread, say), and Python then raises it in this thread anyway.
+
+        >>> with _start_shielded() as interrupted:   # doctest: +SKIP
+        ...     cluster = start()
+        >>> if interrupted: cluster.close(); raise KeyboardInterrupt
+    """
     caught: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread():  # signals are the main thread's only
         yield caught
         return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    try:
-        yield caught
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-@contextlib.contextmanager
-def _quiet_start(start_method: str):
-    """Worker processes started inside never see a Ctrl-C meant for this one (a worker interrupted while it starts
-    prints a KeyboardInterrupt traceback). Forked: SIGINT is blocked in this thread while the cluster's threads and
-    processes are made (they inherit the mask; :func:`dask_setup` then ignores it in the worker), so a Ctrl-C in
-    the meantime waits and is raised here as soon as the start is over. Spawned (a new interpreter resets the mask):
-    SIGINT is ignored during the start, which the new interpreters inherit; a Ctrl-C in those seconds is lost."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    handler = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if start_method == SPAWN else None
     try:
-        yield
+        yield caught
     finally:
-        if handler is not None:
-            signal.signal(signal.SIGINT, handler)
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a Ctrl-C that came meanwhile is raised now
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # one held back meanwhile is handled now: recorded
+        signal.signal(signal.SIGINT, handler)
 
 
 def _local_cluster(workers: int, start_method: str = START_METHOD):
     """A LocalCluster of ``workers`` processes, one thread each; its HTTP endpoint on a free port (``:0``: two runs
-    at once do not fight over 8787)."""
+    at once do not fight over 8787). Start it inside :func:`_start_shielded`."""
     import dask
     from distributed import LocalCluster
 
     config = {**WORKER_CONFIG, "distributed.worker.multiprocessing-method": start_method,
               "distributed.worker.preload": [WORKER_PRELOAD]}
-    cluster = None
-    try:
-        with dask.config.set(config), _quiet_start(start_method):  # the nannies hand the configuration to the workers
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                                   silence_logs=logging.CRITICAL)
-    except BaseException:  # a Ctrl-C held back during the start is raised as _quiet_start ends: stop what started
-        if cluster is not None:
-            cluster.close()
-        raise
-    return cluster
+    with dask.config.set(config):  # the nannies hand the configuration to the workers
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                            silence_logs=logging.CRITICAL)
 
 
 def _running(client, futures: dict) -> int:

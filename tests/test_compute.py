@@ -415,6 +415,37 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # byte-identical, seconds too
 
 
+SLEEPING_TASKS = """
+import sys, time
+from liquifab.compute import SPAWN, ComputeSettings, Task, run_tasks
+print("started", flush=True)
+try:
+    run_tasks([Task(f"sleep-{k}", f"sleep {k}", time.sleep, (60.0,)) for k in range(2)],
+              ComputeSettings(scheduler="local", workers=2), start_method=SPAWN)
+except KeyboardInterrupt:
+    print("interrupted", flush=True)
+    sys.exit(130)
+print("finished", flush=True)
+"""
+
+
+@pytest.mark.parametrize("wait_s", [1.5, 3.0, 12.0])
+def test_ctrl_c_stops_a_spawned_cluster_while_it_starts_and_while_it_runs(wait_s):
+    """Spawned workers (the fixator stage's) start with SIGINT blocked and then ignore it; a Ctrl-C to the process
+    group is the client's: raised once the start is over (it was ignored during a spawned start, and the tasks ran
+    to their end: the 1.5 s case failed so before the fix), or at once while the tasks run. 12 s: the two spawned
+    workers are up (several seconds each on a loaded machine) and sleeping."""
+    process = subprocess.Popen([sys.executable, "-c", SLEEPING_TASKS], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    assert process.stdout.readline().strip() == "started"
+    time.sleep(wait_s)
+    os.killpg(process.pid, signal.SIGINT)
+    output = process.communicate(timeout=50)[0]  # well before the tasks' 60 s: they were cancelled
+    assert process.returncode == 130, output
+    assert output.strip().splitlines()[-1] == "interrupted", output
+    assert "Traceback" not in output and "KeyboardInterrupt" not in output, output
+
+
 def test_a_fixator_that_cannot_be_built_fails_the_stage_with_its_error(tmp_path, monkeypatch):
     """The fixator task's FixatorError comes back as the stage's failure message (exit 1), not a traceback."""
     import fixators.build
