@@ -326,17 +326,15 @@ def _joint_dimensions(lay, part, general: float) -> list[Dimension]:
     face (depth along the screw, hidden) or the screw head's pocket (length along the screw, open to the outer
     face) — with how many of each the piece has (``fixators.layout.SplitJoint``)."""
     from fixators.build import panel_name
-    from fixators.layout import INSERT_HOLE_EXTRA_MM, POCKET_ROOM_MM, SPLIT_END_WALL_MM
-    from fixators.screws import screw_length
+    from fixators.layout import SPLIT_END_WALL_MM, split_joint_numbers
 
     split = lay.splits.get(part.face) if part.role == "panel" else None
     if split is None:
         return []
     k = int(part.name[len(panel_name(part.face)):])
     fast = lay.fastener
-    hole = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
-    pocket = screw_length(SPLIT_END_WALL_MM, hole, fast["insert_length_mm"], lay.config.fastener)[0] + \
-        fast["head_height_mm"] + POCKET_ROOM_MM
+    numbers = split_joint_numbers(lay)
+    hole, pocket = numbers["insert_hole_depth"], numbers["pocket_length"]
     inserts = [j for j in split.joints if j.pieces[0] == k]
     pockets = [j for j in split.joints if j.pieces[1] == k]
     dims = []
@@ -350,7 +348,7 @@ def _joint_dimensions(lay, part, general: float) -> list[Dimension]:
         j = pockets[0]
         dims.append(_along_joint(j, "joint_pocket", SPLIT_END_WALL_MM, SPLIT_END_WALL_MM + pocket, j.pocket_side,
                                  general, f"screw: {len(pockets)}× pocket for the {lay.config.fastener} joint screw's "
-                                 f"head, {fast['head_diameter_mm'] + 2 * lay.printer.clearance_mm:g} wide; clearance "
+                                 f"head, {numbers['pocket_width']:g} wide; clearance "
                                  f"hole Ø{fast['clearance_hole_mm']:g} through the {SPLIT_END_WALL_MM:g} mm end wall"))
     return dims
 

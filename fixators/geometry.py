@@ -614,12 +614,12 @@ def _split_joint_cuts(lay: Layout, face, joint, role: str) -> bd.Part:
     """The cutting tools of one split joint in one of its two pieces (fixator frame): ``role`` ``"insert"`` — the
     heat-set insert's truncated-teardrop hole in the butt face; ``"pocket"`` — the screw's clearance hole through
     the end wall and the pocket for its head, open to the outer face."""
-    from fixators.layout import INSERT_HOLE_EXTRA_MM, POCKET_ROOM_MM, SPLIT_END_WALL_MM
-    from fixators.screws import screw_length
+    from fixators.layout import SPLIT_END_WALL_MM, split_joint_numbers
 
     plane = face_plane(face, lay.c, lay.half)
     fast = lay.fastener
-    hole = fast["insert_length_mm"] + INSERT_HOLE_EXTRA_MM
+    numbers = split_joint_numbers(lay)
+    hole = numbers["insert_hole_depth"]
     along = 0 if joint.axis == "u" else 1
     sign = joint.pocket_side if role == "pocket" else -joint.pocket_side  # into this piece
 
@@ -634,9 +634,7 @@ def _split_joint_cuts(lay: Layout, face, joint, role: str) -> bd.Part:
     if role == "insert":
         return _teardrop(point(-OVERSHOOT_MM, joint.z), direction, face.normal, fast["insert_hole_mm"] / 2,
                          hole + OVERSHOOT_MM, roof_angle(lay), reach=reach)
-    length = screw_length(SPLIT_END_WALL_MM, hole, fast["insert_length_mm"], lay.config.fastener)[0]
-    pocket_len = length + fast["head_height_mm"] + POCKET_ROOM_MM
-    width = fast["head_diameter_mm"] + 2 * lay.printer.clearance_mm
+    pocket_len, width = numbers["pocket_length"], numbers["pocket_width"]
     floor = joint.z - width / 2
     centre = [0.0, 0.0]
     centre[along] = joint.at + sign * (SPLIT_END_WALL_MM + pocket_len / 2)

@@ -875,9 +875,25 @@ def _split_dims(fastener: dict, wall: float, clr: float, s: float, size: str) ->
     pocket = length + fastener["head_height_mm"] + POCKET_ROOM_MM
     width = 2 * (head_r + clr)
     reach = max(SPLIT_END_WALL_MM + pocket, hole) + wall
-    return {"z": z, "pocket_width": width, "pocket_length": pocket, "reach": reach,
+    return {"z": z, "insert_hole_depth": hole, "screw_length": length, "pocket_width": width, "pocket_length": pocket,
+            "reach": reach,
             "need": max(width, fastener["insert_outer_mm"]) + 2 * wall,
             "keep": reach + max(head_r, fastener["insert_outer_mm"] / 2) + wall}
+
+
+def split_joint_numbers(lay: Layout) -> dict[str, float]:
+    """The numbers every split joint of ``lay`` is cut to (its fastener, printer and panel thickness): the screw axis
+    height ``z``, the insert hole's ``insert_hole_depth``, the joint screw's ``screw_length``, the head pocket's
+    ``pocket_width`` and ``pocket_length``, the joint's ``reach`` from the cut. One home for the joint cuts
+    (:mod:`fixators.geometry`) and the drawings' dimensions.
+
+        >>> split_joint_numbers(lay)["pocket_length"]      # doctest: +SKIP
+        11.0
+    """
+    d = _split_dims(lay.fastener, lay.printer.min_wall_mm, lay.printer.clearance_mm, lay.s, lay.config.fastener)
+    if d is None:
+        raise ValueError(f"a {lay.s:g} mm panel is too thin for a {lay.config.fastener} split joint")
+    return d
 
 
 def _fits_bed(du: float, dv: float, s: float, bed: tuple[float, float, float]) -> bool:
