@@ -10,12 +10,14 @@ whole ``liquifab`` process (imports, cluster start-up and file writing included)
   sources meanwhile changes every key — is marked ``MISS``, not counted as a cache time),
 
 each :data:`REPEATS` times; the table shows the best time of each and the spread (slowest − best), the ratios of the
-best times, and two ceilings: the best serial / local the tasks allow on this machine's cores (the sum of the serial
-run's per-task seconds over the longest-first schedule's makespan: three equal solves on two cores cannot beat
-1.5×), and the best serial / cache any cache allows (serial over the start-up floor: ``liquifab --version``, the
+best times, and three ceilings: "best", what the tasks allow on this machine's cores (the sum of the serial run's
+per-task seconds over the longest-first schedule's makespan: three equal solves on two cores cannot beat 1.5×);
+"bound", what the whole run allows on this machine (:func:`bound_ratio`: Amdahl's law with the serial run's
+non-task seconds kept serial and the tasks slowed as the machine slows that many processes at once — measured first,
+:func:`machine_ratio`: one serial solve alone against as many copies as cores started at once, no Dask involved);
+and "floor", the best serial / cache any cache allows (serial over the start-up of ``liquifab --version``, the
 interpreter and the command tree, which every run pays). The issue's targets on 2 cores: local ≥ 1.7× serial, cache
-≥ 20×. The machine's own ceiling is printed below the table: one serial solve alone against as many copies as cores
-started at once (:func:`machine_ratio`; no Dask involved).
+≥ 20×.
 (c) ``liquifab solve`` of the examples a second time (from the cache), in seconds (target < 2 s).
 
 Solver settings: the project defaults (``[solver]`` left out: what users run; three levels, 8 / 4 / 2 mm, ~47k
@@ -100,10 +102,29 @@ def best_ratio(seconds: list[float], workers: int) -> float:
         >>> best_ratio([1.0, 1.0, 1.0], 2)
         1.5
     """
+    return sum(seconds) / _makespan(seconds, workers)
+
+
+def _makespan(seconds: list[float], workers: int) -> float:
+    """When the last of ``seconds`` ends on ``workers``, longest first, each to the first free worker."""
     loads = [0.0] * max(1, min(workers, len(seconds)))
     for value in sorted(seconds, reverse=True):
         heapq.heapreplace(loads, loads[0] + value)
-    return sum(seconds) / max(loads)
+    return max(loads)
+
+
+def bound_ratio(serial_s: float, seconds: list[float], workers: int, machine: float) -> float:
+    """The best serial / local this machine allows a whole run (Amdahl): what is not a task (``serial_s`` less the
+    tasks' ``seconds``: start-up, imports, the plot, file writing) stays serial, and the tasks run longest first on
+    ``workers`` at the throughput the machine gives that many processes at once (``machine``, from
+    :func:`machine_ratio`: each runs ``workers / machine`` times as long as alone). Dask's own cost is not in it.
+
+        >>> round(bound_ratio(22.0, [2.5] * 8, 2, 2.0), 2)     # 2 s serial, 10 s of tasks on each core
+        1.83
+    """
+    fixed = max(0.0, serial_s - sum(seconds))
+    slowdown = min(workers, len(seconds)) / machine if machine > 0 else 1.0
+    return serial_s / (fixed + _makespan(seconds, workers) * max(1.0, slowdown))
 
 
 def _task_seconds(out: Path, sweep: bool) -> list[float]:
@@ -133,7 +154,7 @@ def startup_floor() -> list[float]:
     return times
 
 
-def _row(table: Table, name: str, args, tmp: Path, sweep: bool, floor: float) -> None:
+def _row(table: Table, name: str, args, tmp: Path, sweep: bool, floor: float, machine: float) -> None:
     """Serial, local, cache for one piece of work (each a whole process, :data:`REPEATS` times), one row."""
     serial, local, cached, loads, misses = [], [], [], [], 0
     cache = str(tmp / f"{name}-cache")
@@ -151,20 +172,24 @@ def _row(table: Table, name: str, args, tmp: Path, sweep: bool, floor: float) ->
             cached.append(elapsed)
         else:  # the code fingerprint changed between the fill and this run: it solved, not a cache time
             misses += 1
-    ideal = best_ratio(_task_seconds(tmp / f"{name}-serial-0", sweep), os.cpu_count() or 1)
+    task_seconds = _task_seconds(tmp / f"{name}-serial-0", sweep)
+    ideal = best_ratio(task_seconds, os.cpu_count() or 1)
+    bound = bound_ratio(serial[0], task_seconds, os.cpu_count() or 1, machine)
     cache_cell = _spread(cached, 2) if cached else "MISS"
     cache_ratio = f"{min(serial) / min(cached):.1f}× (≥ {TARGET_CACHE:g})" if cached else "—"
     table.add_row(name, _spread(serial), _spread(local), cache_cell + (f" {misses} MISS" if cached and misses else ""),
-                  f"{min(serial) / min(local):.2f}× (≥ {TARGET_LOCAL:g})", f"{ideal:.2f}×", cache_ratio,
+                  f"{min(serial) / min(local):.2f}× (≥ {TARGET_LOCAL:g})", f"{bound:.2f}×", f"{ideal:.2f}×",
+                  cache_ratio,
                   f"{min(serial) / floor:.0f}×", " / ".join(f"{x:.1f}" for x in loads))
 
 
 def main(console: Console) -> None:
     cores = os.cpu_count() or 1
     table = Table(title=f"compute engine, whole processes one after the other ({cores} cores; default solver "
-                        f"settings; best of {REPEATS} (+spread); best: the tasks' serial seconds over a longest-first "
-                        f"schedule; floor: serial over the start-up of `liquifab --version`)", title_justify="left")
-    for column in ("work", "serial s", "local s", "cache s", "serial/local", "best", "serial/cache", "floor",
+                        f"settings; best of {REPEATS} (+spread); bound: Amdahl on this machine's throughput; best: the "
+                        f"tasks' serial seconds over a longest-first schedule; floor: serial over the start-up of "
+                        f"`liquifab --version`)", title_justify="left")
+    for column in ("work", "serial s", "local s", "cache s", "serial/local", "bound", "best", "serial/cache", "floor",
                    "load (serial/local/cache)…"):
         table.add_column(column, justify="right" if column != "work" else "left")
     with tempfile.TemporaryDirectory() as tmp:
@@ -173,16 +198,16 @@ def main(console: Console) -> None:
         (tmp / "brick.toml").write_text(_brick_text())
         floor = startup_floor()
         console.print(f"start-up floor (`liquifab --version`): {_spread(floor, 2)} s; {_uptime()}", highlight=False)
-        start, stop, n = VOLUMES
-        _row(table, "8-point volume sweep", ["sweep", str(tmp / "brick.toml"), "--volume", f"{start:g}:{stop:g}:{n}",
-                                             "--no-marks"], tmp, sweep=True, floor=min(floor))
-        _row(table, "3-type habitat (solve)", ["solve", str(tmp / "habitat.toml")], tmp, sweep=False, floor=min(floor))
-        console.print(table)
-        console.print(_uptime(), highlight=False)
         alone, together, ratio = machine_ratio(tmp, cores)
         console.print(f"the machine without Dask: one serial solve of the brick {alone:.1f} s alone, {cores} copies at "
-                      f"once {together:.1f} s: {ratio:.2f}× the throughput (the ceiling for serial/local above; "
-                      f"load {os.getloadavg()[0]:.1f})")
+                      f"once {together:.1f} s: {ratio:.2f}× the throughput (load {os.getloadavg()[0]:.1f})")
+        start, stop, n = VOLUMES
+        _row(table, "8-point volume sweep", ["sweep", str(tmp / "brick.toml"), "--volume", f"{start:g}:{stop:g}:{n}",
+                                             "--no-marks"], tmp, sweep=True, floor=min(floor), machine=ratio)
+        _row(table, "3-type habitat (solve)", ["solve", str(tmp / "habitat.toml")], tmp, sweep=False, floor=min(floor),
+             machine=ratio)
+        console.print(table)
+        console.print(_uptime(), highlight=False)
         examples = Table(title="liquifab solve of the examples: first run (local cluster) and second run (cache)",
                          title_justify="left")
         for column in ("example", "first s", "second s", f"target < {TARGET_SECOND_BUILD_S:g} s"):
