@@ -198,7 +198,7 @@ def dask_setup(worker=None) -> None:
     """
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # started with it blocked (_start_shielded)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # forked with it blocked (_quiet_start)
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:  # an optional speed-up: without it the workers keep their libraries' defaults
@@ -245,26 +245,22 @@ def _run_serial(tasks: Sequence[Task], console, title: str, on_done) -> list[Any
 
 
 def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], start_method: str):
-    """A ``(client, cluster or None)`` for the engine; ComputeError when it cannot be reached or started."""
+    """A ``(client, cluster or None)`` for the engine; ComputeError when it cannot be reached or started. Call it
+    inside :func:`_interrupts_recorded`."""
     try:
         if engine == "local":
-            with _start_shielded() as interrupted:
-                from distributed import Client
+            from distributed import Client
 
-                if start_method == FORK:  # the workers start with what the tasks need already imported
-                    for name in sorted({m for task in tasks
-                                        for m in (*FORK_IMPORTS, task.function.__module__, *task.imports)}):
-                        importlib.import_module(name)
-                cluster = _local_cluster(local_workers(settings, len(tasks)), start_method)
-                try:
-                    client = Client(cluster, set_as_default=False)
-                except BaseException:
-                    cluster.close()
-                    raise
-            if interrupted:
-                _close(client, cluster)
-                raise KeyboardInterrupt
-            return client, cluster
+            if start_method == FORK:  # the workers start with what the tasks need already imported
+                for name in sorted({m for task in tasks
+                                    for m in (*FORK_IMPORTS, task.function.__module__, *task.imports)}):
+                    importlib.import_module(name)
+            cluster = _local_cluster(local_workers(settings, len(tasks)), start_method)
+            try:
+                return Client(cluster, set_as_default=False), cluster
+            except BaseException:
+                cluster.close()
+                raise
         from distributed import Client
 
         return Client(engine, timeout=CONNECT_TIMEOUT_S, set_as_default=False), None
@@ -275,44 +271,64 @@ def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], star
 
 
 @contextlib.contextmanager
-def _start_shielded():
-    """While the local cluster starts (Dask's and the solver's imports, the worker processes, the client), a Ctrl-C
-    is only recorded: the yielded list gets its signal number, and the caller stops the cluster and raises it once
-    the block is over. SIGINT is also blocked in this thread, so the cluster's threads and its worker processes
-    (forked or spawned: both inherit the mask) start with it blocked; :func:`dask_setup` then ignores it in each
-    worker, which therefore never prints a KeyboardInterrupt traceback for a Ctrl-C meant for this process.
+def _interrupts_recorded(wake: threading.Event):
+    """While a distributed run goes on (Dask's and the solver's imports, the cluster's start, the wait for the tasks,
+    the close), a Ctrl-C is only recorded: the yielded list gets its signal number and ``wake`` is set, and the run's
+    own loop raises KeyboardInterrupt where it can cancel the tasks and stop the cluster.
 
-    Why not let the KeyboardInterrupt fly: raised in the middle of those imports and start-up code it was lost (some
-    of it catches everything: the run went on and wrote its files; seen on CI and reproduced under load) or ended the
-    process by the signal itself. Blocking alone is not enough: the kernel hands a process-wide SIGINT to any
-    thread that has it unblocked (Dask's event-loop thread, say), and Python then raises it in this thread anyway.
+    Why not let the KeyboardInterrupt fly: raised wherever the main thread happened to be — inside Dask's, tornado's
+    or an import's code — it was lost (some of that code catches everything: the run went on and wrote its files;
+    seen on CI and reproduced under load) or ended the process by the signal itself.
 
-        >>> with _start_shielded() as interrupted:   # doctest: +SKIP
-        ...     cluster = start()
-        >>> if interrupted: cluster.close(); raise KeyboardInterrupt
+        >>> with _interrupts_recorded(threading.Event()) as interrupted:   # doctest: +SKIP
+        ...     wait_for_tasks(stop_when=lambda: interrupted)
     """
     caught: list[int] = []
     if threading.current_thread() is not threading.main_thread():  # signals are the main thread's only
         yield caught
         return
-    handler = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    def record(signum, frame):
+        caught.append(signum)
+        wake.set()
+
+    previous = signal.signal(signal.SIGINT, record)
     try:
         yield caught
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # one held back meanwhile is handled now: recorded
-        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _quiet_start(start_method: str):
+    """Worker processes started inside never see a Ctrl-C meant for this one (a worker interrupted while it starts
+    prints a KeyboardInterrupt traceback). Forked: SIGINT is blocked in this thread while the cluster's threads and
+    processes are made (they inherit the mask; :func:`dask_setup` then ignores it in the worker), and one that came
+    meanwhile reaches :func:`_interrupts_recorded`'s handler as the block ends. Spawned: the nanny's new interpreters
+    start with SIGINT unblocked whatever this thread's mask (measured: ``SigBlk`` 0 in ``/proc``), so SIGINT is ignored
+    during the start (a disposition every process inherits, through exec too); a Ctrl-C in those seconds is lost."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN) if start_method == SPAWN else None
+    try:
+        yield
+    finally:
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def _local_cluster(workers: int, start_method: str = START_METHOD):
     """A LocalCluster of ``workers`` processes, one thread each; its HTTP endpoint on a free port (``:0``: two runs
-    at once do not fight over 8787). Start it inside :func:`_start_shielded`."""
+    at once do not fight over 8787)."""
     import dask
     from distributed import LocalCluster
 
     config = {**WORKER_CONFIG, "distributed.worker.multiprocessing-method": start_method,
               "distributed.worker.preload": [WORKER_PRELOAD]}
-    with dask.config.set(config):  # the nannies hand the configuration to the workers
+    with dask.config.set(config), _quiet_start(start_method):  # the nannies hand the configuration to the workers
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                             silence_logs=logging.CRITICAL)
 
@@ -341,45 +357,52 @@ def _outcome(future, task: Task) -> Any:
 
 def _run_distributed(tasks: Sequence[Task], settings: ComputeSettings, engine: str, console, title: str,
                      on_done, start_method: str) -> list[Any]:
-    client, cluster = _connect(settings, engine, tasks, start_method)
-    futures: dict = {}
-    try:
-        for k in sorted(range(len(tasks)), key=lambda k: (-tasks[k].priority, k)):  # the longest first
-            task = tasks[k]
-            future = client.submit(call_task, task.function, task.args, key=task.key, pure=False, retries=0,
-                                   priority=task.priority)
-            futures.setdefault(future, []).append(k)
-        finishing = threading.Event()  # set by any future as it finishes: the loop below wakes at once
-        for future in futures:
-            future.add_done_callback(lambda _: finishing.set())
-        outcomes: list[Any] = [None] * len(tasks)
-        pending = set(futures)
-        progress, handle = _progress(console, f"{title} ({_engine_name(engine, client)})", len(tasks))
-        with progress:
-            while pending:
-                finishing.clear()
-                finished = {future for future in pending if future.done()}
-                if not finished:
-                    finishing.wait(POLL_S)
-                    finished = {future for future in pending if future.done()}
-                pending -= finished
-                for future in finished:
-                    for k in futures[future]:
-                        outcomes[k] = _outcome(future, tasks[k])
-                        if on_done:
-                            on_done(k, outcomes[k])
-                done = sum(len(futures[f]) for f in futures if f not in pending)
-                running = _running(client, {f: 0 for f in pending})
-                progress.update(handle, completed=done, info=_info(done, running, len(tasks) - done - running))
-        return outcomes
-    except BaseException:  # Ctrl-C or a failure: nothing of ours keeps running
+    finishing = threading.Event()  # set by any future as it finishes, and by a Ctrl-C: the loop below wakes at once
+    with _interrupts_recorded(finishing) as interrupted:
+        client, cluster = _connect(settings, engine, tasks, start_method)
+        futures: dict = {}
         try:
-            client.cancel(list(futures), force=True)
-        except Exception:  # noqa: BLE001 - the client may already be gone; the original error matters
-            pass
-        raise
-    finally:
-        _close(client, cluster)
+            if interrupted:
+                raise KeyboardInterrupt
+            for k in sorted(range(len(tasks)), key=lambda k: (-tasks[k].priority, k)):  # the longest first
+                task = tasks[k]
+                future = client.submit(call_task, task.function, task.args, key=task.key, pure=False, retries=0,
+                                       priority=task.priority)
+                futures.setdefault(future, []).append(k)
+            for future in futures:
+                future.add_done_callback(lambda _: finishing.set())
+            outcomes: list[Any] = [None] * len(tasks)
+            pending = set(futures)
+            progress, handle = _progress(console, f"{title} ({_engine_name(engine, client)})", len(tasks))
+            with progress:
+                while pending:
+                    if interrupted:
+                        raise KeyboardInterrupt
+                    finishing.clear()
+                    finished = {future for future in pending if future.done()}
+                    if not finished:
+                        finishing.wait(POLL_S)
+                        finished = {future for future in pending if future.done()}
+                    pending -= finished
+                    for future in finished:
+                        for k in futures[future]:
+                            outcomes[k] = _outcome(future, tasks[k])
+                            if on_done:
+                                on_done(k, outcomes[k])
+                    done = sum(len(futures[f]) for f in futures if f not in pending)
+                    running = _running(client, {f: 0 for f in pending})
+                    progress.update(handle, completed=done, info=_info(done, running, len(tasks) - done - running))
+            if interrupted:  # during the last task: nothing is written, as for any other Ctrl-C
+                raise KeyboardInterrupt
+            return outcomes
+        except BaseException:  # Ctrl-C or a failure: nothing of ours keeps running
+            try:
+                client.cancel(list(futures), force=True)
+            except Exception:  # noqa: BLE001 - the client may already be gone; the original error matters
+                pass
+            raise
+        finally:
+            _close(client, cluster)
 
 
 def _engine_name(engine: str, client) -> str:

@@ -416,11 +416,12 @@ def test_second_build_is_served_from_the_cache_and_ctrl_c_leaves_the_folder(tmp_
 
 
 SLEEPING_TASKS = """
-import sys, time
+import sys
 from liquifab.compute import SPAWN, ComputeSettings, Task, run_tasks
+from tests._sleeper import announce_and_sleep
 print("started", flush=True)
 try:
-    run_tasks([Task(f"sleep-{k}", f"sleep {k}", time.sleep, (60.0,)) for k in range(2)],
+    run_tasks([Task(f"sleep-{k}", f"sleep {k}", announce_and_sleep, (60.0,)) for k in range(2)],
               ComputeSettings(scheduler="local", workers=2), start_method=SPAWN)
 except KeyboardInterrupt:
     print("interrupted", flush=True)
@@ -429,18 +430,22 @@ print("finished", flush=True)
 """
 
 
-@pytest.mark.parametrize("wait_s", [1.5, 3.0, 12.0])
-def test_ctrl_c_stops_a_spawned_cluster_while_it_starts_and_while_it_runs(wait_s):
-    """Spawned workers (the fixator stage's) start with SIGINT blocked and then ignore it; a Ctrl-C to the process
-    group is the client's: raised once the start is over (it was ignored during a spawned start, and the tasks ran
-    to their end: the 1.5 s case failed so before the fix), or at once while the tasks run. 12 s: the two spawned
-    workers are up (several seconds each on a loaded machine) and sleeping."""
+@pytest.mark.parametrize("wait_s", [0.0, 1.0])
+def test_ctrl_c_stops_a_spawned_cluster_while_its_tasks_run(wait_s):
+    """Spawned workers (the fixator stage's) ignore SIGINT; a Ctrl-C to the whole process group while their tasks run
+    is the client's alone: it cancels the tasks (60 s of sleep each) and exits 130 with one line, and no worker prints
+    a traceback. (A Ctrl-C while a spawned cluster starts is ignored, see ``liquifab.compute._quiet_start``.)"""
+    from tests._sleeper import RUNNING
+
     process = subprocess.Popen([sys.executable, "-c", SLEEPING_TASKS], cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    assert process.stdout.readline().strip() == "started"
+    lines = [process.stdout.readline()]
+    while lines[-1] and RUNNING not in lines[-1]:
+        lines.append(process.stdout.readline())
     time.sleep(wait_s)
     os.killpg(process.pid, signal.SIGINT)
-    output = process.communicate(timeout=50)[0]  # well before the tasks' 60 s: they were cancelled
+    output = "".join(lines) + process.communicate(timeout=50)[0]  # well before the tasks' 60 s: they were cancelled
+    assert RUNNING in output, output
     assert process.returncode == 130, output
     assert output.strip().splitlines()[-1] == "interrupted", output
     assert "Traceback" not in output and "KeyboardInterrupt" not in output, output
