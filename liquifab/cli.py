@@ -12,6 +12,7 @@ Exit codes: 0 success; 1 user error (one line ``error: ...`` on stderr, no trace
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -265,8 +266,6 @@ def one_blas_thread(environ=None) -> None:
         >>> env = {"OMP_NUM_THREADS": "4"}; one_blas_thread(env); env["OMP_NUM_THREADS"], env["OPENBLAS_NUM_THREADS"]
         ('4', '1')
     """
-    import os
-
     environ = os.environ if environ is None else environ
     for name in BLAS_THREAD_VARIABLES:
         environ.setdefault(name, "1")

@@ -247,10 +247,10 @@ def _run_serial(tasks: Sequence[Task], console, title: str, on_done) -> list[Any
 def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], start_method: str):
     """A ``(client, cluster or None)`` for the engine; ComputeError when it cannot be reached or started. Call it
     inside :func:`_interrupts_recorded`."""
+    from distributed import Client
+
     try:
         if engine == "local":
-            from distributed import Client
-
             if start_method == FORK:  # the workers start with what the tasks need already imported
                 for name in sorted({m for task in tasks
                                     for m in (*FORK_IMPORTS, task.function.__module__, *task.imports)}):
@@ -261,8 +261,6 @@ def _connect(settings: ComputeSettings, engine: str, tasks: Sequence[Task], star
             except BaseException:
                 cluster.close()
                 raise
-        from distributed import Client
-
         return Client(engine, timeout=CONNECT_TIMEOUT_S, set_as_default=False), None
     except (OSError, TimeoutError) as error:
         where = "start a local cluster" if engine == "local" else f"reach the Dask scheduler at {engine}"
@@ -362,8 +360,6 @@ def _run_distributed(tasks: Sequence[Task], settings: ComputeSettings, engine: s
         client, cluster = _connect(settings, engine, tasks, start_method)
         futures: dict = {}
         try:
-            if interrupted:
-                raise KeyboardInterrupt
             for k in sorted(range(len(tasks)), key=lambda k: (-tasks[k].priority, k)):  # the longest first
                 task = tasks[k]
                 future = client.submit(call_task, task.function, task.args, key=task.key, pure=False, retries=0,
@@ -375,9 +371,7 @@ def _run_distributed(tasks: Sequence[Task], settings: ComputeSettings, engine: s
             pending = set(futures)
             progress, handle = _progress(console, f"{title} ({_engine_name(engine, client)})", len(tasks))
             with progress:
-                while pending:
-                    if interrupted:
-                        raise KeyboardInterrupt
+                while pending and not interrupted:
                     finishing.clear()
                     finished = {future for future in pending if future.done()}
                     if not finished:
@@ -392,7 +386,7 @@ def _run_distributed(tasks: Sequence[Task], settings: ComputeSettings, engine: s
                     done = sum(len(futures[f]) for f in futures if f not in pending)
                     running = _running(client, {f: 0 for f in pending})
                     progress.update(handle, completed=done, info=_info(done, running, len(tasks) - done - running))
-            if interrupted:  # during the last task: nothing is written, as for any other Ctrl-C
+            if interrupted:  # at any point of the run, the last task's end included: nothing is written
                 raise KeyboardInterrupt
             return outcomes
         except BaseException:  # Ctrl-C or a failure: nothing of ours keeps running
